@@ -1,0 +1,28 @@
+"""magopt: optimal-control formulations for information-aware magnetic-anomaly navigation.
+
+The public names are re-exported here; see DESIGN.md and the README for the tour.
+"""
+
+from magopt import errors, maps
+from magopt.belief import ParticleBelief
+from magopt.errors import MagoptError
+from magopt.map import MagneticMap
+from magopt.planners.base import Plan, Planner, PlanStatus
+from magopt.problem import GuidanceProblem
+from magopt.sensor import Magnetometer
+from magopt.vehicle import Unicycle
+
+__all__ = [
+    "GuidanceProblem",
+    "MagneticMap",
+    "Magnetometer",
+    "MagoptError",
+    "ParticleBelief",
+    "Plan",
+    "PlanStatus",
+    "Planner",
+    "Unicycle",
+    "errors",
+    "maps",
+]
+__version__ = "0.1.0"
