@@ -6,13 +6,20 @@ The public names are re-exported here; see DESIGN.md and the README for the tour
 from magopt import errors, maps
 from magopt.belief import ParticleBelief
 from magopt.errors import MagoptError
+from magopt.filters import ParticleFilter
 from magopt.map import MagneticMap
 from magopt.planners.base import Plan, Planner, PlanStatus
+from magopt.planners.goal import GoalPlanner
 from magopt.problem import GuidanceProblem
 from magopt.sensor import Magnetometer
+from magopt.sim import Run, simulate
 from magopt.vehicle import Unicycle
 
 __all__ = [
+    "GoalPlanner",
+    "ParticleFilter",
+    "Run",
+    "simulate",
     "GuidanceProblem",
     "MagneticMap",
     "Magnetometer",

@@ -24,6 +24,7 @@ Examples
 
 from __future__ import annotations
 
+import enum
 import math
 import time
 from collections.abc import Mapping
@@ -52,24 +53,64 @@ class Filter(Protocol):
     """What :func:`simulate` needs of a filter (particle or grid)."""
 
     def initialize(self, pose: ArrayLike, cov: ArrayLike | None = None) -> None:
-        """Spread the belief around a pose."""
+        """Spread the belief around a pose.
+
+        Parameters
+        ----------
+        pose : array_like, shape (3,)
+            Mean pose ``[x, y, theta]``, m and rad.
+        cov : array_like, shape (3, 3), optional
+            Covariance; the filter's default (the paper's P0) when ``None``.
+        """
         ...
 
     def predict(self, omega: float, speed: float | None = None) -> None:
-        """Propagate the belief one step."""
+        """Propagate the belief one step.
+
+        Parameters
+        ----------
+        omega : float
+            Applied yaw rate, rad/s.
+        speed : float, optional
+            Forward speed override, m/s.
+        """
         ...
 
     def update(self, z: float, heading: float | None = None) -> None:
-        """Fuse one reading (nT)."""
+        """Fuse one reading.
+
+        Parameters
+        ----------
+        z : float
+            Magnetometer reading, nT.
+        heading : float, optional
+            Heading for the heading model, rad; per particle/cell when ``None``.
+        """
         ...
 
     def reseed(self, rng: RngLike) -> None:
-        """Replace the filter's random generator."""
+        """Replace the filter's random generator.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator or int or None
+            The new source of randomness.
+        """
         ...
 
     @property
     def belief(self) -> Belief:
         """The current belief."""
+        ...
+
+    @property
+    def events(self) -> Any:
+        """Event counts since initialisation; ``events.as_dict()`` gives ``{name: count}``."""
+        ...
+
+    @property
+    def last_event(self) -> enum.Enum:
+        """The most significant event of the last step (an enum whose ``name`` is recorded)."""
         ...
 
 
@@ -98,6 +139,9 @@ class Run:
         Wall time of each planning call, s.
     status : tuple of str, length T
         :class:`~magopt.planners.base.PlanStatus` value of each plan.
+    filter_event : tuple of str, length T
+        The filter's most significant event in each step (``"none"``,
+        ``"resampled"``, ``"recovered"``, ...).
     measured : ndarray of bool, shape (T + 1,)
         Whether a magnetometer reading was fused at that time.
     z : ndarray, shape (T + 1,)
@@ -126,6 +170,7 @@ class Run:
     omega: NDArray[np.float64]
     plan_time: NDArray[np.float64]
     status: tuple[str, ...]
+    filter_event: tuple[str, ...]
     measured: NDArray[np.bool_]
     z: NDArray[np.float64]
     goal: NDArray[np.float64]
@@ -161,8 +206,8 @@ class Run:
             ``mean_cov_trace`` (m^2), ``rmse`` (m), ``final_goal_distance``
             (true, m), ``reached``, ``steps``, ``mean_plan_time_s``,
             ``entropy_reduction`` (``H[0] - H[end]``, nats: positive means the
-            belief gained information), ``filter_events`` (total count),
-            ``planner_failures``, ``path_length`` (m), ``control_effort``
+            belief gained information), ``filter_events`` (number of
+            degenerate-weight events the filter recovered from), ``planner_failures``, ``path_length`` (m), ``control_effort``
             (``sum |omega| dt``, rad), ``termination``.
         """
         n = self.cov_trace.size if window is None else min(int(window) + 1, self.cov_trace.size)
@@ -178,7 +223,7 @@ class Run:
             "steps": self.steps,
             "mean_plan_time_s": float(np.mean(self.plan_time)) if self.plan_time.size else 0.0,
             "entropy_reduction": float(ent[0] - ent[-1]),
-            "filter_events": int(sum(v for k, v in self.filter_events.items() if k != "resampled")),
+            "filter_events": int(self.filter_events.get("degenerate", 0)),
             "planner_failures": self.planner_failures,
             "path_length": float(np.sum(np.hypot(*np.diff(self.truth[:, :2], axis=0).T))),
             "control_effort": float(np.sum(np.abs(self.omega)) * self.dt),
@@ -215,6 +260,7 @@ class Run:
                 "omega": (("step",), self.omega, {"units": "rad/s"}),
                 "plan_time": (("step",), self.plan_time, {"units": "s"}),
                 "status": (("step",), np.asarray(self.status, dtype=str)),
+                "filter_event": (("step",), np.asarray(self.filter_event, dtype=str)),
             },
             coords={"time": ("time", t, {"units": "s"}), "step": ("step", ts, {"units": "s"}),
                     "state": ("state", ["x", "y", "theta"])},
@@ -314,6 +360,7 @@ def simulate(
     omegas: list[float] = []
     times: list[float] = []
     statuses: list[str] = []
+    fevents: list[str] = []
     reached = False
     termination = "steps"
     high_info = False
@@ -349,6 +396,7 @@ def simulate(
             else:
                 measured.append(False)
                 zs.append(math.nan)
+            fevents.append(filter.last_event.name.lower())
             bel = filter.belief
             ests.append(bel.mean)
             traces.append(bel.cov_trace)
@@ -368,11 +416,7 @@ def simulate(
 
     truth_arr = np.asarray(truths)
     est_arr = np.asarray(ests)
-    events = getattr(filter, "events", None)
-    ev: dict[str, int] = {}
-    if events is not None:
-        as_dict = getattr(events, "as_dict", None)
-        ev = dict(as_dict()) if callable(as_dict) else {k: int(v) for k, v in vars(events).items()}
+    ev = {str(k): int(v) for k, v in filter.events.as_dict().items()}
     return Run(
         truth=truth_arr,
         estimate=est_arr,
@@ -382,6 +426,7 @@ def simulate(
         omega=np.asarray(omegas, dtype=float),
         plan_time=np.asarray(times, dtype=float),
         status=tuple(statuses),
+        filter_event=tuple(fevents),
         measured=np.asarray(measured, dtype=bool),
         z=np.asarray(zs, dtype=float),
         goal=goal.copy(),

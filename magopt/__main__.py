@@ -1,0 +1,9 @@
+"""``python -m magopt``: the same as the ``magopt`` command."""
+
+import sys
+
+from magopt.cli import main
+
+__all__: list[str] = []
+
+sys.exit(main())
