@@ -3,9 +3,13 @@
 The data files live in the repository's ``maps/`` folder, next to the script
 that generated each one (installed as the package data ``magopt.builtin_maps``).
 
-* ``gaussian`` — the paper's virtual scenario: one symmetric source at the origin.
+* ``gaussian`` — the paper's virtual scenario: one symmetric source at the
+  origin (10 m x 10 m, 0.25 m grid).
 * ``lab`` — an indoor lab-sized map (6 m x 4 m on a 0.25 m grid) with a heading model.
-* ``field`` — an outdoor-scale map for scaling runs.
+* ``field`` — an outdoor-scale map (400 m x 300 m on a 2 m grid) for scaling runs.
+
+``maps/README.md`` describes how each was generated. The lookup works from a
+source checkout and from a regular (non-editable) installation.
 
 Examples
 --------
@@ -62,8 +66,15 @@ def path(name: str) -> Path:
     -------
     Path
         The data file.
+
+    Raises
+    ------
+    InvalidInputError
+        Unknown name.
+    MapFileError
+        The file is missing.
     """
-    if name not in _NAMES:
+    if not isinstance(name, str) or name not in _NAMES:
         raise InvalidInputError(f"unknown built-in map {name!r}; available: {', '.join(_NAMES)}")
     p = _folder() / f"{name}.nc"
     if not p.exists():
@@ -71,9 +82,8 @@ def path(name: str) -> Path:
     return p
 
 
-@lru_cache(maxsize=8)
 def builtin(name: str) -> MagneticMap:
-    """Load a built-in map (cached: maps are immutable).
+    """Load a built-in map (cached: maps are immutable, so every call returns the same object).
 
     Parameters
     ----------
@@ -84,12 +94,26 @@ def builtin(name: str) -> MagneticMap:
     -------
     MagneticMap
         The map.
+
+    Raises
+    ------
+    InvalidInputError
+        Unknown name (the message lists the available ones).
+    MapFileError
+        The data file is missing from this installation.
     """
+    if not isinstance(name, str) or name not in _NAMES:
+        raise InvalidInputError(f"unknown built-in map {name!r}; available: {', '.join(_NAMES)}")
+    return _load(name)
+
+
+@lru_cache(maxsize=len(_NAMES))
+def _load(name: str) -> MagneticMap:
     return MagneticMap.load(path(name))
 
 
 def resolve(name_or_path: str | Path) -> MagneticMap:
-    """A built-in map by name, or a map file by path.
+    """Load a built-in map by name, or a map file by path.
 
     Parameters
     ----------
@@ -102,7 +126,7 @@ def resolve(name_or_path: str | Path) -> MagneticMap:
         The map.
     """
     s = str(name_or_path)
-    if s in _NAMES:
+    if isinstance(name_or_path, str) and s in _NAMES:
         return builtin(s)
     if not Path(s).exists():
         raise MapFileError(f"{s!r} is neither a built-in map ({', '.join(_NAMES)}) nor an existing file")
