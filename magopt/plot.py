@@ -142,7 +142,7 @@ def run_comparison(
         The figure.
     """
     plt = _plt()
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(13, 4.8), gridspec_kw={"width_ratios": [1.4, 1]})
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(13, 4.8), gridspec_kw={"width_ratios": [1.4, 1]}, layout="constrained")
     map_contours(m, ax=a1)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, (run, lab) in enumerate(zip(runs, labels, strict=True)):
