@@ -9,6 +9,7 @@ from magopt.errors import MagoptError
 from magopt.filters import ParticleFilter
 from magopt.map import MagneticMap
 from magopt.planners.base import Plan, Planner, PlanStatus
+from magopt.planners.dp import DPPlanner
 from magopt.planners.goal import GoalPlanner
 from magopt.problem import GuidanceProblem
 from magopt.sensor import Magnetometer
@@ -16,6 +17,7 @@ from magopt.sim import Run, simulate
 from magopt.vehicle import Unicycle
 
 __all__ = [
+    "DPPlanner",
     "GoalPlanner",
     "ParticleFilter",
     "Run",

@@ -278,23 +278,14 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _add_optional_subcommands(sub: Any, msub: Any) -> None:
-    """Subcommands whose implementations live in their own modules."""
-    import importlib
+    """Add the subcommands whose implementations live in their own modules."""
+    from magopt import _cli_map, bench, experiments
 
-    for module, hook, target in (
-        ("magopt.survey", "add_map_build_parser", msub),
-        ("magopt.survey", "add_map_compare_parser", msub),
-        ("magopt.bench", "add_bench_parser", sub),
-        ("magopt.experiments", "add_sweep_parser", sub),
-        ("magopt.experiments", "add_figures_parser", sub),
-    ):
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:
-                raise
-            continue
-        getattr(mod, hook)(target)
+    _cli_map.add_map_build_parser(msub)
+    _cli_map.add_map_compare_parser(msub)
+    bench.add_bench_parser(sub)
+    experiments.add_sweep_parser(sub)
+    experiments.add_figures_parser(sub)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -720,7 +720,12 @@ class MagneticMap:
         with their map margin. The function is an MX B-spline node: it cannot
         be evaluated on ``casadi.SX`` symbols (and so not ``expand``-ed); take
         second derivatives as ``casadi.jacobian(casadi.gradient(h(p), p), p)``
-        on ``MX`` symbols.
+        on ``MX`` symbols. Only two derivative levels work: CasADi 3.8.2
+        aborts when a cubic B-spline is differentiated down to degree 0. For
+        an objective that already contains the map Hessian (the observability
+        Grammian) and needs IPOPT's exact Hessian, use
+        :func:`magopt.objectives.casadi_field`, the same surface written
+        exactly as a degree-5 B-spline.
 
         Parameters
         ----------

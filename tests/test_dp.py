@@ -1,0 +1,214 @@
+"""DPPlanner: exact against brute force, pruned == full, options, and the planner contract."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+import magopt as mo
+from magopt.errors import InvalidInputError
+from magopt.planners.base import PlanStatus
+from magopt.planners.dp import DPPlanner, cell_metric_lower_bounds
+from magopt.planners.goal import GoalPlanner
+from magopt.testing import check_planner, default_problem
+
+ACT_DEG = (-45.0, -22.0, 0.0, 22.0, 45.0)
+
+
+@pytest.fixture(scope="module")
+def base() -> mo.GuidanceProblem:
+    return default_problem(horizon=4)
+
+
+def _brute(prob: mo.GuidanceProblem, starts: np.ndarray, w: np.ndarray, acts_deg=ACT_DEG):
+    acts = np.deg2rad(acts_deg)
+    seqs = np.array(list(itertools.product(acts, repeat=prob.horizon)))
+    ok = prob.feasible(prob.vehicle.rollout(starts[0], seqs))
+    total = np.zeros(len(seqs))
+    for s, wt in zip(starts, w, strict=True):
+        if wt > 0:
+            c, _ = prob.path_cost(prob.vehicle.rollout(s, seqs), check_feasible=False)
+            total += wt * c
+    total = np.where(ok, total, np.inf)
+    b = int(np.argmin(total))
+    return seqs[b], total[b], np.sort(total)
+
+
+STARTS = [(-2.0, -1.0, 0.3), (0.5, 0.8, -2.0), (-1.0, 1.5, 1.0), (1.2, -1.5, 2.8)]
+
+
+@pytest.mark.parametrize("metric", ["neg_logdet", "inv_det", "trace_inv", "min_eig", "fisher"])
+@pytest.mark.parametrize("normalize", [True, False])
+@pytest.mark.parametrize("search", ["full", "pruned"])
+def test_dp_equals_brute_force(base: mo.GuidanceProblem, metric: str, normalize: bool, search: str) -> None:
+    prob = base.with_(metric=metric, normalize=normalize)
+    dp = DPPlanner(prob, search=search)
+    for start in STARTS:
+        s = np.array(start)
+        om, best, srt = _brute(prob, s[None], np.ones(1))
+        plan = dp.plan(s)
+        assert plan.cost == pytest.approx(best, rel=1e-10, abs=1e-10)
+        if srt[1] - srt[0] > 1e-9 * (1 + abs(best)):  # unique optimum
+            np.testing.assert_allclose(plan.omega, om)
+        assert plan.terms["goal"] + plan.terms["obs"] == pytest.approx(plan.cost, rel=1e-9, abs=1e-12)
+        np.testing.assert_allclose(plan.states, prob.vehicle.rollout(s, plan.omega))
+
+
+@pytest.mark.parametrize("w_obs", [0.0, 0.5, 1.5, 4.0])
+@pytest.mark.parametrize("metric", ["neg_logdet", "inv_det", "trace_inv", "min_eig", "fisher"])
+def test_pruned_equals_full(base: mo.GuidanceProblem, w_obs: float, metric: str) -> None:
+    prob = base.with_(horizon=6, w_obs=w_obs, metric=metric)
+    full = DPPlanner(prob, search="full")
+    pruned = DPPlanner(prob, search="pruned")
+    rng = np.random.default_rng(7)
+    (x0, x1), (y0, y1) = prob.inner_bounds
+    for _ in range(4):
+        s = np.array([rng.uniform(x0 + 0.3, x1 - 0.3), rng.uniform(y0 + 0.3, y1 - 0.3), rng.uniform(-np.pi, np.pi)])
+        a, b = full.plan(s), pruned.plan(s)
+        assert b.cost == pytest.approx(a.cost, rel=1e-10, abs=1e-10)
+        assert b.info["leaves"] <= a.info["leaves"]
+
+
+def test_pruning_prunes_when_goal_dominates(base: mo.GuidanceProblem) -> None:
+    prob = base.with_(horizon=7, w_obs=0.0)
+    plan = DPPlanner(prob, search="pruned").plan(np.array([-2.0, -1.0, 0.0]))
+    assert plan.info["leaves"] < 5**7 / 10
+
+
+def test_cell_bounds_are_lower_bounds(base: mo.GuidanceProblem) -> None:
+    for metric in ["neg_logdet", "inv_det", "trace_inv", "min_eig"]:
+        prob = base.with_(metric=metric)
+        lb = cell_metric_lower_bounds(prob)
+        tab = prob.map.table
+        rng = np.random.default_rng(1)
+        n = 4000
+        i = rng.integers(0, lb.shape[0], n)
+        j = rng.integers(0, lb.shape[1], n)
+        px = tab.bx[i] + rng.random(n) * np.diff(tab.bx)[i]
+        py = tab.by[j] + rng.random(n) * np.diff(tab.by)[j]
+        vals = prob.metric_values(np.c_[px, py, rng.uniform(-np.pi, np.pi, n)])
+        assert np.all(vals >= lb[i, j]), metric
+
+
+def test_expected_mode_equals_brute_force_on_the_same_samples(base: mo.GuidanceProblem) -> None:
+    rng = np.random.default_rng(3)
+    parts = np.array([-1.0, 0.5, 0.4]) + rng.standard_normal((300, 3)) * [0.1, 0.1, 0.05]
+    bel = mo.ParticleBelief(parts, log_weights=rng.normal(size=300))
+    dp = DPPlanner(base, belief_mode="expected", samples=6, rng=11)
+    plan = dp.plan(bel)
+    idx = np.random.default_rng(11).choice(bel.n, size=6, replace=True, p=bel.weights)
+    starts = np.vstack([bel.mean[None], parts[idx]])
+    w = np.r_[0.0, np.full(6, 1 / 6)]
+    _, best, _ = _brute(base, starts, w)
+    assert plan.cost == pytest.approx(best, rel=1e-10)
+    # the same seed gives the same plan; pruned gives the same optimum
+    again = DPPlanner(base, belief_mode="expected", samples=6, rng=11).plan(bel)
+    np.testing.assert_array_equal(plan.omega, again.omega)
+    pr = DPPlanner(base, belief_mode="expected", samples=6, rng=11, search="pruned").plan(bel)
+    assert pr.cost == pytest.approx(plan.cost, rel=1e-10)
+
+
+def test_expected_mode_needs_particles(base: mo.GuidanceProblem) -> None:
+    class GaussBelief:
+        mean = np.array([0.0, 0.0, 0.0])
+        cov = np.eye(3) * 0.01
+        cov_trace = 0.02
+        entropy = 0.0
+
+    with pytest.raises(InvalidInputError, match="ParticleBelief"):
+        DPPlanner(base, belief_mode="expected").plan(GaussBelief())
+
+
+def test_infeasible_turns_back(base: mo.GuidanceProblem) -> None:
+    (_, x1), _ = base.inner_bounds
+    start = np.array([x1, 0.0, 0.0])  # on the margin, heading straight out
+    plan = DPPlanner(base).plan(start)
+    assert plan.status is PlanStatus.INFEASIBLE
+    assert plan.omega[0] != 0.0 and np.all(base.map.contains(plan.states[:, :2]))
+
+
+def test_goal_reached_status(base: mo.GuidanceProblem) -> None:
+    plan = DPPlanner(base).plan(np.r_[base.goal_xy, 0.0])
+    assert plan.status is PlanStatus.GOAL_REACHED and plan.omega.shape == (base.horizon,)
+
+
+def test_hybrid_rules(base: mo.GuidanceProblem) -> None:
+    s = np.array([-1.0, 0.8, -0.3])
+    goal_only = DPPlanner(base.with_(w_obs=0.0)).plan(s)
+    sharp = mo.ParticleBelief(s + np.zeros((5, 3)) + np.linspace(-1e-3, 1e-3, 5)[:, None])
+    off = DPPlanner(base, hybrid_cov_trace=0.01).plan(sharp)
+    assert off.info["info_active"] is False
+    np.testing.assert_allclose(off.omega, goal_only.omega)
+    on = DPPlanner(base, hybrid_cov_trace=1e-12).plan(sharp)
+    assert on.info["info_active"] is True
+    # a gain threshold no plan can beat falls back to the goal plan, scored under the full cost
+    g = DPPlanner(base, hybrid_gain=1e9).plan(s)
+    assert g.info["info_active"] is False
+    np.testing.assert_allclose(g.omega, goal_only.omega)
+    c, _ = base.horizon_cost(s, g.omega)
+    assert g.cost == pytest.approx(float(c[0]), rel=1e-10)
+
+
+def test_high_information_flag(base: mo.GuidanceProblem) -> None:
+    dp = DPPlanner(base)
+    near = dp.plan(np.array([1.0, 0.4, 0.0]))  # about one width from the anomaly centre: strong gradients
+    far = dp.plan(np.array([-2.6, 2.0, 0.0]))  # a corner: flat
+    assert near.info["information_level"] < far.info["information_level"]
+    assert near.info["high_information"] and not far.info["high_information"]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"actions_deg": []}, "at least one"),
+        ({"actions_deg": [0, 0]}, "distinct"),
+        ({"actions_deg": ["a"]}, "numbers"),
+        ({"search": "greedy"}, "'auto', 'full', 'pruned'"),
+        ({"belief_mode": "median"}, "'mean', 'expected'"),
+        ({"samples": 0}, "samples"),
+        ({"hybrid_gain": -1.0}, "hybrid_gain"),
+    ],
+)
+def test_validation(base: mo.GuidanceProblem, kwargs: dict, match: str) -> None:
+    with pytest.raises(InvalidInputError, match=match):
+        DPPlanner(base, **kwargs)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda p: GoalPlanner(p),
+        lambda p: DPPlanner(p),
+        lambda p: DPPlanner(p, search="pruned"),
+        lambda p: DPPlanner(p, belief_mode="expected", samples=4),
+        lambda p: DPPlanner(p.with_(metric="fisher")),
+        lambda p: DPPlanner(p.with_(metric="inv_det", normalize=False)),
+    ],
+    ids=["goal", "dp", "dp-pruned", "dp-expected", "dp-fisher", "dp-raw-invdet"],
+)
+def test_check_planner(make) -> None:
+    report = check_planner(make)
+    assert report.ok, report.failures
+
+
+def test_check_planner_catches_a_bad_planner() -> None:
+    class Degrees(GoalPlanner):
+        def plan(self, belief, goal=None):
+            p = super().plan(belief, goal)
+            return mo.Plan(omega=np.rad2deg(p.omega), states=p.states, cost=p.cost, status=p.status)
+
+    report = check_planner(lambda p: Degrees(p))
+    assert not report.ok
+    assert any("rad/s" in r.message or "unicycle" in r.message for r in report.failures)
+    with pytest.raises(mo.errors.PlannerError, match="contract"):
+        report.raise_if_failed()
+
+
+def test_check_planner_accepts_an_instance() -> None:
+    report = check_planner(DPPlanner(default_problem(horizon=3), search="pruned"))
+    assert report.ok, report.failures
+    assert [r.name for r in report.results] == [
+        "valid_plan_inside", "deterministic", "goal_reached", "edge_start", "flat_map"
+    ]
