@@ -19,19 +19,19 @@ from magopt.vehicle import Unicycle
 __all__ = [
     "DPPlanner",
     "GoalPlanner",
-    "ParticleFilter",
-    "Run",
-    "simulate",
     "GuidanceProblem",
     "MagneticMap",
     "Magnetometer",
     "MagoptError",
     "ParticleBelief",
+    "ParticleFilter",
     "Plan",
     "PlanStatus",
     "Planner",
+    "Run",
     "Unicycle",
     "errors",
     "maps",
+    "simulate",
 ]
 __version__ = "0.1.0"
