@@ -4,12 +4,13 @@ The public names are re-exported here; see DESIGN.md and the README for the tour
 """
 
 from magopt import errors, maps
-from magopt.belief import ParticleBelief
+from magopt.belief import GridBelief, ParticleBelief
 from magopt.errors import MagoptError
-from magopt.filters import ParticleFilter
+from magopt.filters import GridFilter, ParticleFilter
 from magopt.map import MagneticMap
 from magopt.planners.base import Plan, Planner, PlanStatus
 from magopt.planners.dp import DPPlanner
+from magopt.planners.eer import EERPlanner
 from magopt.planners.goal import GoalPlanner
 from magopt.problem import GuidanceProblem
 from magopt.sensor import Magnetometer
@@ -18,7 +19,10 @@ from magopt.vehicle import Unicycle
 
 __all__ = [
     "DPPlanner",
+    "EERPlanner",
     "GoalPlanner",
+    "GridBelief",
+    "GridFilter",
     "GuidanceProblem",
     "MagneticMap",
     "Magnetometer",

@@ -39,7 +39,7 @@ from scipy.special import logsumexp
 from magopt.errors import InvalidInputError
 from magopt.vehicle import as_poses, wrap_angle
 
-__all__ = ["Belief", "ParticleBelief", "as_belief", "gaussian_entropy", "histogram_entropy"]
+__all__ = ["Belief", "GridBelief", "ParticleBelief", "as_belief", "gaussian_entropy", "histogram_entropy"]
 
 
 @runtime_checkable
@@ -113,7 +113,7 @@ def histogram_entropy(xy: ArrayLike, weights: ArrayLike, cell: float) -> float:
     --------
     >>> import numpy as np
     >>> pts = np.array([[0.1, 0.1], [1.1, 0.1], [0.1, 1.1], [1.1, 1.1]])
-    >>> round(histogram_entropy(pts, np.full(4, 0.25), 1.0), 6) == round(np.log(4.0), 6)
+    >>> bool(abs(histogram_entropy(pts, np.full(4, 0.25), 1.0) - np.log(4.0)) < 1e-12)
     True
     """
     p = np.asarray(xy, dtype=float)
@@ -170,6 +170,7 @@ class ParticleBelief:
         self._w: NDArray[np.float64] | None = None
         self._mean: NDArray[np.float64] | None = None
         self._cov: NDArray[np.float64] | None = None
+        self._entropy: float | None = None
 
     @classmethod
     def point(cls, pose: ArrayLike) -> ParticleBelief:
@@ -254,9 +255,12 @@ class ParticleBelief:
     @property
     def entropy(self) -> float:
         """Differential entropy of the position marginal, nats (see module notes)."""
-        if self._cell is None:
-            return gaussian_entropy(self.cov[:2, :2])
-        return histogram_entropy(self._particles[:, :2], self.weights, self._cell)
+        if self._entropy is None:
+            if self._cell is None:
+                self._entropy = gaussian_entropy(self.cov[:2, :2])
+            else:
+                self._entropy = histogram_entropy(self._particles[:, :2], self.weights, self._cell)
+        return self._entropy
 
     @property
     def most_probable(self) -> NDArray[np.float64]:
@@ -291,6 +295,16 @@ def as_belief(belief: Belief | ArrayLike) -> Belief:
     Belief
         The belief.
     """
+    if isinstance(belief, ParticleBelief | GridBelief):
+        return belief
+    if isinstance(belief, np.ndarray | list | tuple):
+        return ParticleBelief.point(np.asarray(belief, dtype=float))
+    # other implementations of the protocol (checked last: on Python < 3.12 the
+    # runtime check evaluates every property of the object)
     if isinstance(belief, Belief):
         return belief
     return ParticleBelief.point(np.asarray(belief, dtype=float))
+
+
+# GridBelief lives in its own module (it builds on ParticleBelief); re-exported here.
+from magopt.grid_belief import GridBelief  # noqa: E402

@@ -102,6 +102,9 @@ __all__ = [
     "PAPER_P0",
     "FilterEvent",
     "FilterEvents",
+    "GridFilter",
+    "GridFilterEvent",
+    "GridFilterEvents",
     "ParticleFilter",
     "effective_sample_size",
     "normalize_log_weights",
@@ -1033,3 +1036,7 @@ def _as_cov(cov: ArrayLike) -> NDArray[np.float64]:
     if float(lam[0]) < -1e-9 * scale:
         raise InvalidInputError(f"cov must be positive semi-definite; its smallest eigenvalue is {float(lam[0]):g}")
     return 0.5 * (c + c.T)
+
+
+# The histogram Bayes filter lives in its own module; re-exported here.
+from magopt.grid_filter import GridFilter, GridFilterEvent, GridFilterEvents  # noqa: E402
