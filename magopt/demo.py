@@ -22,19 +22,6 @@ __all__ = ["DEMO_PLANNERS", "run_demo"]
 DEMO_PLANNERS: tuple[str, ...] = ("goal", "dp", "nlp", "eer")
 
 
-def _available() -> list[str]:
-    import importlib
-
-    names = ["goal"]
-    for name, module in (("dp", "magopt.planners.dp"), ("nlp", "magopt.planners.nlp"), ("eer", "magopt.planners.eer")):
-        try:
-            importlib.import_module(module)
-        except ModuleNotFoundError:
-            continue
-        names.append(name)
-    return names
-
-
 def run_demo(out: Path, seeds: int = 3, quick: bool = False) -> int:
     """Run the demo and write its outputs.
 
@@ -69,36 +56,41 @@ def run_demo(out: Path, seeds: int = 3, quick: bool = False) -> int:
     veh = mo.Unicycle(speed=0.05, dt=1.0, sigma_xy=0.01, sigma_theta=math.radians(1.0))
     p0 = np.diag([0.1**2, 0.1**2, math.radians(2.0) ** 2])
     steps = 250
-    names = _available()
-    print(f"magopt demo: lab map {m.shape[1]}x{m.shape[0]} nodes, planners {', '.join(names)}, "
-          f"{n_seeds} seed(s), {n_particles} particles")
-    runs: dict[str, list[Any]] = {}
-    rows: list[tuple[str, dict[str, Any]]] = []
+    names = list(DEMO_PLANNERS)
+    print(
+        f"magopt demo: lab map {m.shape[1]}x{m.shape[0]} nodes, planners {', '.join(names)}, "
+        f"{n_seeds} paired seed(s), {n_particles} particles"
+    )
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=len(names) * n_seeds, desc="demo runs")
+    runs: dict[str, list[Any]] = {}
+    with tqdm(total=len(names) * n_seeds, desc="demo runs") as bar:
+        for name in names:
+            w_obs = 0.0 if name == "goal" else 1.5
+            prob = mo.GuidanceProblem(m, veh, goal=goal, w_goal=1.0, w_obs=w_obs, horizon=5, sigma=100.0)
+            planner = build_planner(name, prob)
+            runs[name] = []
+            for s in range(n_seeds):
+                pf = mo.ParticleFilter(m, veh, n=n_particles, sigma=100.0)
+                runs[name].append(mo.simulate(prob, planner, pf, start=start, steps=steps, rng=1000 + s, p0=p0))
+                bar.update(1)
+    # time averages over the first steps every run has, so a longer run does not look better
+    window = min(r.steps for rs in runs.values() for r in rs)
+    rows: list[tuple[str, dict[str, Any]]] = []
     for name in names:
-        w_obs = 0.0 if name == "goal" else 1.5
-        prob = mo.GuidanceProblem(m, veh, goal=goal, w_goal=1.0, w_obs=w_obs, horizon=5, sigma=100.0)
-        planner = build_planner(name, prob)
-        runs[name] = []
-        for s in range(n_seeds):
-            pf = mo.ParticleFilter(m, veh, n=n_particles, sigma=100.0)
-            runs[name].append(mo.simulate(prob, planner, pf, start=start, steps=steps, rng=1000 + s, p0=p0))
-            bar.update(1)
-        window = min(r.steps for r in runs[name])
-        summaries = [r.summary() for r in runs[name]]
-        mean = {k: float(np.mean([sm[k] for sm in summaries])) for k in summaries[0] if k != "termination"}
+        summaries = [r.summary(window=window) for r in runs[name]]
+        mean: dict[str, Any] = {
+            k: float(np.mean([sm[k] for sm in summaries])) for k in summaries[0] if k not in ("termination", "reached")
+        }
         mean["reached"] = f"{sum(sm['reached'] for sm in summaries)}/{len(summaries)}"
         mean["steps"] = round(mean["steps"])
         mean["planner_failures"] = int(sum(sm["planner_failures"] for sm in summaries))
-        mean["window"] = window
         rows.append((name, mean))
-    bar.close()
+    print(f"means over {n_seeds} seed(s); time series averaged over the first {window} steps of every run")
     _print_table(rows)
     with (out / "summary.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
-        keys = [k for k in rows[0][1] if k != "window"]
+        keys = list(rows[0][1])
         w.writerow(["planner", *keys])
         for name, sm in rows:
             w.writerow([name, *[sm[k] for k in keys]])
@@ -106,5 +98,14 @@ def run_demo(out: Path, seeds: int = 3, quick: bool = False) -> int:
                         title="lab map, seed 1000: true (solid) and estimated (dashed) paths")
     plot.covariance_traces({n: runs[n] for n in names}, path=out / "cov_trace.png")
     plot.entropies({n: runs[n] for n in names}, path=out / "entropy.png")
-    print(f"wrote {out / 'summary.csv'}, {out / 'paths_lab.png'}, {out / 'cov_trace.png'}, {out / 'entropy.png'}")
+    plot.bars(
+        names,
+        [float(np.mean([r.summary(window=window)["mean_cov_trace"] for r in runs[n]])) for n in names],
+        [float(np.std([r.summary(window=window)["mean_cov_trace"] for r in runs[n]])) for n in names],
+        ylabel=f"mean trace of position covariance, first {window} steps [m$^2$]",
+        path=out / "mean_trace_bars.png",
+        title="lab map, W_obs = 1.5 (goal: W_obs = 0), mean ± std over seeds",
+    )
+    written = ("summary.csv", "paths_lab.png", "cov_trace.png", "entropy.png", "mean_trace_bars.png")
+    print("wrote " + ", ".join(str(out / f) for f in written))
     return 0

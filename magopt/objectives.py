@@ -7,7 +7,7 @@ with weights and normalisation, and the planners transcribe that cost.
 Observability matrix
 --------------------
 The vehicle is the unicycle of eq. (1), ``f = [V cos(theta), V sin(theta), omega]``,
-and the measurement the scalar anomaly ``h(x, y)`` (the north-facing map; the
+and the measurement the scalar anomaly ``h(x, y)`` (the heading-free baseline map; the
 heading model is a nuisance, not information). Following the paper, the rows
 of the nonlinear observability matrix are the gradients, with respect to the
 *position* states only, of the Lie derivatives ``L_f^k h``:

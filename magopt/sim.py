@@ -207,7 +207,8 @@ class Run:
             (true, m), ``reached``, ``steps``, ``mean_plan_time_s``,
             ``entropy_reduction`` (``H[0] - H[end]``, nats: positive means the
             belief gained information), ``filter_events`` (number of
-            degenerate-weight events the filter recovered from), ``planner_failures``, ``path_length`` (m), ``control_effort``
+            degenerate-weight events the filter recovered from),
+            ``planner_failures``, ``path_length`` (m), ``control_effort``
             (``sum |omega| dt``, rad), ``termination``.
         """
         n = self.cov_trace.size if window is None else min(int(window) + 1, self.cov_trace.size)
@@ -327,12 +328,14 @@ def simulate(
         (x0, x1), (y0, y1) = problem.map.bounds
         raise InvalidInputError(f"start {x[:2].tolist()} is outside the map x=[{x0:g}, {x1:g}], y=[{y0:g}, {y1:g}] m")
     est0 = x if initial_estimate is None else as_poses(initial_estimate, "initial_estimate")[0]
-    seq = rng if isinstance(rng, np.random.SeedSequence) else None
-    if seq is None:
-        if isinstance(rng, np.random.Generator):
-            seq = np.random.SeedSequence(int(rng.integers(0, 2**63 - 1)))
-        else:
-            seq = np.random.SeedSequence(rng)
+    if isinstance(rng, np.random.SeedSequence):
+        seq = rng
+    elif isinstance(rng, np.random.Generator):
+        seq = np.random.SeedSequence(int(rng.integers(0, 2**63 - 1)))
+    elif rng is None or (isinstance(rng, (int, np.integer)) and not isinstance(rng, bool) and rng >= 0):
+        seq = np.random.SeedSequence(None if rng is None else int(rng))
+    else:
+        raise InvalidInputError(f"rng must be a Generator, a SeedSequence, an int seed >= 0 or None, got {rng!r}")
     s_truth, s_sensor, s_filter, s_planner = seq.spawn(4)
     truth_rng = np.random.default_rng(s_truth)
     sensor_rng = np.random.default_rng(s_sensor)
