@@ -3,7 +3,7 @@
 The public names are re-exported here; see DESIGN.md and the README for the tour.
 """
 
-from magopt import errors, maps
+from magopt import errors, maps, survey
 from magopt.belief import GridBelief, ParticleBelief
 from magopt.errors import MagoptError
 from magopt.filters import GridFilter, ParticleFilter
@@ -12,6 +12,7 @@ from magopt.planners.base import Plan, Planner, PlanStatus
 from magopt.planners.dp import DPPlanner
 from magopt.planners.eer import EERPlanner
 from magopt.planners.goal import GoalPlanner
+from magopt.planners.nlp import NLPPlanner
 from magopt.problem import GuidanceProblem
 from magopt.sensor import Magnetometer
 from magopt.sim import Run, simulate
@@ -27,6 +28,7 @@ __all__ = [
     "MagneticMap",
     "Magnetometer",
     "MagoptError",
+    "NLPPlanner",
     "ParticleBelief",
     "ParticleFilter",
     "Plan",
@@ -37,5 +39,6 @@ __all__ = [
     "errors",
     "maps",
     "simulate",
+    "survey",
 ]
 __version__ = "0.1.0"

@@ -12,7 +12,7 @@ EXAMPLES = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "examples").rg
 
 #: Small-setting arguments per script (every script takes --out).
 QUICK_ARGS = {
-    "examples/build_map_from_survey.py": ["--quick"],
+    "examples/build_map_from_survey.py": [],
     "examples/paper/figures.py": ["--map", "lab", "--planners", "goal,dp", "--ratios", "0,1.5", "--runs", "1",
                                   "--particles", "100", "--workers", "0"],
     "examples/paper/lab_dp.py": ["--quick"],
