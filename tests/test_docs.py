@@ -11,7 +11,9 @@ import pytest
 import magopt
 
 MODULES = sorted(
-    name for _, name, _ in pkgutil.walk_packages(magopt.__path__, prefix="magopt.") if not name.split(".")[-1].startswith("_")
+    name
+    for _, name, _ in pkgutil.walk_packages(magopt.__path__, prefix="magopt.")
+    if not name.split(".")[-1].startswith("_")
 )
 
 
@@ -21,7 +23,8 @@ def _documented_params(doc: str) -> set[str]:
     names: set[str] = set()
     in_params = False
     for i, line in enumerate(lines):
-        if line.strip() in ("Parameters", "Other Parameters") and i + 1 < len(lines) and set(lines[i + 1].strip()) == {"-"}:
+        underlined = i + 1 < len(lines) and set(lines[i + 1].strip()) == {"-"}
+        if line.strip() in ("Parameters", "Other Parameters") and underlined:
             in_params = True
             continue
         if in_params and i + 1 < len(lines) and lines[i + 1].strip() and set(lines[i + 1].strip()) == {"-"}:
