@@ -42,7 +42,9 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import itertools
+import json
 import math
 import os
 import platform
@@ -56,6 +58,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from magopt import __version__
 from magopt.errors import InvalidInputError
 from magopt.planners.base import Planner
 
@@ -90,7 +93,11 @@ class BenchConfig:
     particles : int
         Particle-filter size.
     max_steps : int or None
-        Cap on the closed-loop steps (``None``: 3x the straight-line steps + 10).
+        Cap on the closed-loop steps (``None``: ``step_factor`` times the
+        straight-line steps + 10).
+    step_factor : float
+        Closed-loop step budget relative to the straight-line steps (> 1). A
+        run that loiters near the goal without arriving stops there.
     dp_full_max_leaves : int
         ``dp-full`` runs where ``5^H`` is at most this.
     dp_pruned_max_horizon : int
@@ -111,6 +118,7 @@ class BenchConfig:
     seeds: int = 20
     particles: int = 1000
     max_steps: int | None = None
+    step_factor: float = 1.5
     dp_full_max_leaves: int = 5**8
     dp_pruned_max_horizon: int = 10
     closed_dp_max_horizon: int = 8
@@ -133,6 +141,9 @@ class BenchConfig:
             raise InvalidInputError(f"seeds must be an integer >= 0, got {self.seeds!r}")
         if self.max_steps is not None and (not isinstance(self.max_steps, int) or self.max_steps < 1):
             raise InvalidInputError(f"max_steps must be None or an integer >= 1, got {self.max_steps!r}")
+        if not (isinstance(self.step_factor, (int, float)) and math.isfinite(self.step_factor)
+                and self.step_factor > 1):
+            raise InvalidInputError(f"step_factor must be a number > 1, got {self.step_factor!r}")
 
     @classmethod
     def quick(cls) -> BenchConfig:
@@ -191,7 +202,7 @@ class _Mission:
     steps: int
 
 
-def _mission(name: str, max_steps: int | None) -> _Mission:
+def _mission(name: str, max_steps: int | None, step_factor: float = 1.5) -> _Mission:
     import magopt as mo
     from magopt.cli import default_mission
 
@@ -200,7 +211,7 @@ def _mission(name: str, max_steps: int | None) -> _Mission:
     scale = max(m.spacing) / 0.25
     speed = 0.05 * scale
     veh = mo.Unicycle(speed=speed, dt=1.0, sigma_xy=0.2 * speed, sigma_theta=math.radians(1.0))
-    steps = int(3 * math.ceil(float(np.hypot(*(goal - start[:2]))) / veh.step_length)) + 10
+    steps = int(step_factor * math.ceil(float(np.hypot(*(goal - start[:2]))) / veh.step_length)) + 10
     if max_steps is not None:
         steps = min(steps, max_steps)
     p0 = np.diag([(0.1 * scale) ** 2, (0.1 * scale) ** 2, math.radians(2.0) ** 2])
@@ -293,33 +304,56 @@ def _open_loop(planner: Planner, problem: Any, poses: NDArray[np.float64]) -> di
 # ------------------------------------------------------------------------------- closed loop
 
 
-def _closed_loop(planner: Planner, problem: Any, mission: _Mission, seeds: int, particles: int) -> list[Any]:
+@dataclass(frozen=True)
+class _RunRecord:
+    """What the tables need of one closed-loop run (JSON-friendly, see the job cache)."""
+
+    cov_trace: list[float]
+    error: list[float]
+    plan_time: list[float]
+    status: list[str]
+    reached: bool
+    path_length: float
+    control_effort: float
+
+    @property
+    def steps(self) -> int:
+        return len(self.plan_time)
+
+
+def _closed_loop(planner: Planner, problem: Any, mission: _Mission, seeds: int, particles: int) -> list[_RunRecord]:
     from magopt.filters import ParticleFilter
     from magopt.sim import simulate
 
-    runs = []
+    out = []
     for seed in range(seeds):
         pf = ParticleFilter(problem.map, problem.vehicle, n=particles, sigma=problem.sigma)
-        runs.append(simulate(problem, planner, pf, start=mission.start, steps=mission.steps, rng=seed, p0=mission.p0))
-    return runs
+        run = simulate(problem, planner, pf, start=mission.start, steps=mission.steps, rng=seed, p0=mission.p0)
+        summ = run.summary()
+        out.append(_RunRecord(
+            run.cov_trace.tolist(), run.error.tolist(), run.plan_time.tolist(), list(run.status), bool(run.reached),
+            float(summ["path_length"]), float(summ["control_effort"]),
+        ))
+    return out
 
 
-def _closed_columns(runs: Sequence[Any], window: int) -> dict[str, Any]:
+def _closed_columns(runs: Sequence[_RunRecord], window: int) -> dict[str, Any]:
     from magopt.stats import mean_ci
 
-    summ = [r.summary(window=window) for r in runs]
-    tr = np.array([s["mean_cov_trace"] for s in summ])
+    n = window + 1  # as Run.summary(window): the first window + 1 samples
+    tr = np.array([float(np.mean(r.cov_trace[:n])) for r in runs])
+    rmse = [float(np.sqrt(np.mean(np.square(r.error[:n])))) for r in runs]
     ci = mean_ci(tr)
-    times = np.concatenate([r.plan_time for r in runs]) if runs else np.zeros(0)
+    times = np.concatenate([np.asarray(r.plan_time) for r in runs]) if runs else np.zeros(0)
     statuses = [s for r in runs for s in r.status]
     med, p95 = _stats(times)
     return {
         "seeds": len(runs),
         "mean_cov_trace": float(ci.mean), "cov_trace_ci": float(ci.half_width),
-        "rmse": float(np.mean([s["rmse"] for s in summ])),
+        "rmse": float(np.mean(rmse)),
         "reached": float(np.mean([r.reached for r in runs])),
-        "path_length": float(np.mean([r.summary()["path_length"] for r in runs])),
-        "control_effort": float(np.mean([r.summary()["control_effort"] for r in runs])),
+        "path_length": float(np.mean([r.path_length for r in runs])),
+        "control_effort": float(np.mean([r.control_effort for r in runs])),
         "closed_failure_rate": (sum(s not in _SUCCESS for s in statuses) / len(statuses)) if statuses else math.nan,
         "closed_median_ms": 1e3 * med, "closed_p95_ms": 1e3 * p95,
         "_traces": tr,
@@ -580,7 +614,7 @@ def _figure(rows: Sequence[dict[str, Any]], cfg: BenchConfig, crossover: dict[st
 
 
 def run_bench(
-    config: BenchConfig | None = None, out: str | Path = "magopt-bench", progress: bool = True
+    config: BenchConfig | None = None, out: str | Path = "magopt-bench", progress: bool = True, resume: bool = False
 ) -> BenchResult:
     """Run the DP-vs-NLP benchmark and write its table, CSV and figure.
 
@@ -592,6 +626,9 @@ def run_bench(
         Output folder (created).
     progress : bool
         Show a tqdm progress bar.
+    resume : bool
+        Reuse the jobs an earlier (interrupted) run with the same settings
+        finished: every job's result is kept in ``out/cache/`` as it completes.
 
     Returns
     -------
@@ -605,7 +642,7 @@ def run_bench(
         raise InvalidInputError(f"config must be a BenchConfig, got {type(cfg).__name__}")
     out = Path(out)
     t_start = time.perf_counter()
-    missions = {m: _mission(m, cfg.max_steps) for m in cfg.maps}
+    missions = {m: _mission(m, cfg.max_steps, cfg.step_factor) for m in cfg.maps}
     jobs: list[tuple[str, str, str, int, str]] = []  # kind, map, method, horizon, label
     for m in cfg.maps:
         for h in cfg.horizons:
@@ -621,8 +658,8 @@ def run_bench(
                     if _tractable(method, h, cfg, closed=True):
                         jobs.append(("closed", m, method, h, f"closed {m} h={h} {method}"))
     rows: dict[tuple[str, int, str], dict[str, Any]] = {}
-    runs: dict[str, list[Any]] = {m: [] for m in cfg.maps}
-    closed_runs: dict[tuple[str, int, str], list[Any]] = {}
+    runs: dict[str, list[_RunRecord]] = {m: [] for m in cfg.maps}
+    closed_runs: dict[tuple[str, int, str], list[_RunRecord]] = {}
     poses = {m: _reference_poses(missions[m], cfg.open_loop_states) for m in cfg.maps}
     hand: dict[str, float] | None = None
     planners: dict[tuple[str, int, str], Planner] = {}
@@ -634,18 +671,37 @@ def run_bench(
         pl = planners[key]
         return pl, pl.problem
 
+    cache = out / "cache"
+    cache.mkdir(parents=True, exist_ok=True)
+
+    def cached(name: str, fingerprint: dict[str, Any], compute: Any) -> Any:
+        path = cache / f"{name}.json"
+        fp = {"magopt": __version__, **fingerprint}
+        if resume and path.exists():
+            data = json.loads(path.read_text())
+            if data.get("fingerprint") == fp:
+                return data["value"]
+        value = compute()
+        path.write_text(json.dumps({"fingerprint": fp, "value": value}))
+        return value
+
     bar = tqdm(jobs, desc="dp vs nlp", disable=not progress, unit="job", smoothing=0.1)
     for kind, m, method, h, label in bar:
-        bar.set_postfix_str(label, refresh=False)
+        bar.set_postfix_str(label)
         row = rows.setdefault((m, h, method), {"map": m, "horizon": h, "method": method})
+        name = f"{kind}-{m}-h{h}-{method}"
         if kind == "open":
-            pl, prob = get_planner(m, h, method)
-            row.update(_open_loop(pl, prob, poses[m]))
+            row.update(cached(name, {"poses": poses[m].tolist()},
+                              lambda m=m, h=h, method=method: _open_loop(*get_planner(m, h, method), poses[m])))
         elif kind == "hand":
-            hand = _handwritten_ratio(missions[m], h, cfg.target_steps)
+            hand = cached(name, {"steps": cfg.target_steps},
+                          lambda m=m, h=h: _handwritten_ratio(missions[m], h, cfg.target_steps))
         else:
-            pl, prob = get_planner(m, h, method)
-            rr = _closed_loop(pl, prob, missions[m], cfg.seeds, cfg.particles)
+            fp = {"seeds": cfg.seeds, "particles": cfg.particles, "steps": missions[m].steps}
+            recs = cached(name, fp, lambda m=m, h=h, method=method: [
+                dataclasses.asdict(r) for r in _closed_loop(*get_planner(m, h, method), missions[m], cfg.seeds,
+                                                            cfg.particles)])
+            rr = [_RunRecord(**r) for r in recs]
             closed_runs[(m, h, method)] = rr
             runs[m].extend(rr)
     bar.close()
@@ -682,7 +738,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     cfg = BenchConfig.quick() if args.quick else BenchConfig()
     if args.seeds is not None:
         cfg = replace(cfg, seeds=int(args.seeds))
-    res = run_bench(cfg, out=args.out, progress=True)
+    res = run_bench(cfg, out=args.out, progress=True, resume=bool(args.resume))
     _print_summary(res)
     return 0
 
@@ -709,6 +765,8 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="the one-minute version (fewer horizons, poses and seeds)")
     p.add_argument("--out", default="magopt-bench", help="output folder (default magopt-bench)")
     p.add_argument("--seeds", type=int, default=None, help="closed-loop seeds (default 20; quick 3; 0 skips)")
+    p.add_argument("--resume", action="store_true",
+                   help="reuse the jobs an interrupted run with the same settings finished (OUT/cache/)")
     p.set_defaults(func=_cmd_bench)
     return p
 

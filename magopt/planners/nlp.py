@@ -114,7 +114,6 @@ from magopt.belief import Belief, ParticleBelief, as_belief
 from magopt.errors import InvalidInputError, SolverError
 from magopt.planners.base import Plan, Planner, PlanStatus, check_goal
 from magopt.problem import GuidanceProblem
-from magopt.vehicle import wrap_angle
 
 if TYPE_CHECKING:
     import casadi
@@ -654,6 +653,9 @@ class _Transcription:
         self.n_g = int(self.nlp["g"].numel())
         tab = problem.map.table
         self._breaks = (np.asarray(tab.bx, dtype=float), np.asarray(tab.by, dtype=float))
+        # bound templates: turns, then [x, y, theta] per stage (positions set per call, heading free)
+        self._lbx = np.concatenate([np.full(H, -phi_max), np.full(3 * H, -np.inf)])
+        self._ubx = np.concatenate([np.full(H, phi_max), np.full(3 * H, np.inf)])
         self._solvers: dict[bool, casadi.Function] = {}
         self.solver(False)
 
@@ -681,8 +683,10 @@ class _Transcription:
         # stay clear of the bounds by more than IPOPT's bound relaxation and the constraint tolerance
         lo = lo + 1e-6 * np.maximum(1.0, np.abs(lo))
         hi = hi - 1e-6 * np.maximum(1.0, np.abs(hi))
-        lbx = np.concatenate([np.full(H, -self.phi_max), np.tile([lo[0], lo[1], -np.inf], H)])
-        ubx = np.concatenate([np.full(H, self.phi_max), np.tile([hi[0], hi[1], np.inf], H)])
+        lbx = self._lbx.copy()
+        ubx = self._ubx.copy()
+        lbx[H::3], lbx[H + 1 :: 3] = lo[0], lo[1]
+        ubx[H::3], ubx[H + 1 :: 3] = hi[0], hi[1]
         lbg = np.zeros(self.n_g)
         ubg = np.zeros(self.n_g)
         if self.dphi_max is not None:
@@ -993,21 +997,26 @@ class NLPPlanner(Planner):
 
     # ------------------------------------------------------------------ helpers
     def _rollout(self, pose: NDArray[np.float64], omega: NDArray[np.float64]) -> NDArray[np.float64]:
-        # the arithmetic of Unicycle.step, step by step, vectorised with cumulative sums
+        """States along yaw rates ``(H,)`` or a batch ``(B, H)``: the arithmetic of ``Unicycle.step``.
+
+        Cumulative sums add the same terms in the same order as stepping, so the
+        states equal :meth:`Unicycle.rollout`'s.
+        """
         veh = self.problem.vehicle
-        H = omega.size
-        th = np.empty(H + 1)
-        th[0] = pose[2]
-        th[1:] = omega * veh.dt
-        th = np.cumsum(th)
-        out = np.empty((H + 1, 3))
+        om = np.atleast_2d(omega)
+        b, h = om.shape
+        th = np.empty((b, h + 1))
+        th[:, 0] = pose[2]
+        th[:, 1:] = om * veh.dt
+        th = np.cumsum(th, axis=1)
+        out = np.empty((b, h + 1, 3))
         for c, fn in ((0, np.cos), (1, np.sin)):
-            inc = np.empty(H + 1)
-            inc[0] = pose[c]
-            inc[1:] = veh.speed * fn(th[:-1]) * veh.dt
-            out[:, c] = np.cumsum(inc)
-        out[:, 2] = th
-        return out
+            inc = np.empty((b, h + 1))
+            inc[:, 0] = pose[c]
+            inc[:, 1:] = veh.speed * fn(th[:, :-1]) * veh.dt
+            out[:, :, c] = np.cumsum(inc, axis=1)
+        out[:, :, 2] = th
+        return out[0] if np.ndim(omega) == 1 else out
 
     def _candidate(
         self, pose: NDArray[np.float64], omega: NDArray[np.float64], goal: NDArray[np.float64], source: str
@@ -1021,16 +1030,23 @@ class NLPPlanner(Planner):
         prob = self.problem
         veh = prob.vehicle
         rmax = math.radians(self.max_rate_deg)
-        (x0, x1), (y0, y1) = prob.map.bounds
-        centre = np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0])
-        s = pose.copy()
+        (bx0, bx1), (by0, by1) = prob.map.bounds
+        (ix0, ix1), (iy0, iy1) = prob.inner_bounds
+        cx, cy = 0.5 * (bx0 + bx1), 0.5 * (by0 + by1)
+        gx, gy = float(goal[0]), float(goal[1])
+        look = 2.0 * veh.step_length
+        x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
         om = np.empty(n)
         for k in range(n):
-            ahead = s[:2] + 2.0 * veh.step_length * np.array([math.cos(s[2]), math.sin(s[2])])
-            target = goal if bool(prob.inside(ahead[None, :])[0]) else centre
-            err = float(wrap_angle(math.atan2(target[1] - s[1], target[0] - s[0]) - s[2]))
-            om[k] = float(np.clip(err / veh.dt, -rmax, rmax))
-            s = veh.step(s, om[k])[0]
+            # (a guess only: the bounding box less the margin, masks ignored)
+            ax, ay = x + look * math.cos(th), y + look * math.sin(th)
+            tx, ty = (gx, gy) if (ix0 <= ax <= ix1 and iy0 <= ay <= iy1) else (cx, cy)
+            err = (math.atan2(ty - y, tx - x) - th + math.pi) % (2.0 * math.pi) - math.pi
+            w = min(max(err / veh.dt, -rmax), rmax)
+            om[k] = w
+            x += veh.speed * math.cos(th) * veh.dt
+            y += veh.speed * math.sin(th) * veh.dt
+            th += w * veh.dt
         return om
 
     def _dp_planner(self) -> DPPlanner:
@@ -1119,10 +1135,10 @@ class NLPPlanner(Planner):
         # shift: the cheap guesses (goal pursuit, constant turns), screened by their exact cost
         om = np.stack([self._pursuit(pose, tr.H, goal)]
                       + [np.full(tr.H, math.radians(a)) for a in self.multistart_actions_deg])
-        costs, terms = self.problem.horizon_cost(pose, om, goal)
+        states = self._rollout(pose, om)
+        costs, terms = self.problem.path_cost(states, goal)
         k = int(np.argmin(costs)) if np.any(np.isfinite(costs)) else 0
-        guess = _Candidate(om[k], self._rollout(pose, om[k]), float(costs[k]),
-                           {n: float(v[k]) for n, v in terms.items()}, "guess")
+        guess = _Candidate(om[k], states[k], float(costs[k]), {n: float(v[k]) for n, v in terms.items()}, "guess")
         if self._warm is None:
             return [(om[k] * dt, None, None)], guess, None, None
         return [tr.shift(self._warm)], guess, None, guess
