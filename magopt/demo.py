@@ -76,9 +76,10 @@ def run_demo(out: Path, seeds: int = 3, quick: bool = False) -> int:
                 bar.update(1)
     # time averages over the first steps every run has, so a longer run does not look better
     window = min(r.steps for rs in runs.values() for r in rs)
+    windowed = {name: [r.summary(window=window) for r in runs[name]] for name in names}
     rows: list[tuple[str, dict[str, Any]]] = []
     for name in names:
-        summaries = [r.summary(window=window) for r in runs[name]]
+        summaries = windowed[name]
         mean: dict[str, Any] = {
             k: float(np.mean([sm[k] for sm in summaries])) for k in summaries[0] if k not in ("termination", "reached")
         }
@@ -100,8 +101,8 @@ def run_demo(out: Path, seeds: int = 3, quick: bool = False) -> int:
     plot.entropies({n: runs[n] for n in names}, path=out / "entropy.png")
     plot.bars(
         names,
-        [float(np.mean([r.summary(window=window)["mean_cov_trace"] for r in runs[n]])) for n in names],
-        [float(np.std([r.summary(window=window)["mean_cov_trace"] for r in runs[n]])) for n in names],
+        [float(np.mean([sm["mean_cov_trace"] for sm in windowed[n]])) for n in names],
+        [float(np.std([sm["mean_cov_trace"] for sm in windowed[n]])) for n in names],
         ylabel=f"mean trace of position covariance, first {window} steps [m$^2$]",
         path=out / "mean_trace_bars.png",
         title="lab map, W_obs = 1.5 (goal: W_obs = 0), mean ± std over seeds",
