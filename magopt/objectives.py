@@ -335,22 +335,29 @@ def metric_value(G: ArrayLike, name: str, eps: float) -> NDArray[np.float64]:
     if not (math.isfinite(eps) and eps > 0):
         raise InvalidInputError(f"eps must be a positive finite number, got {eps!r}")
     g = np.asarray(G, dtype=float)
-    a = g[..., 0, 0]
     b = 0.5 * (g[..., 0, 1] + g[..., 1, 0])
-    d = g[..., 1, 1]
+    return _metric_expr(g[..., 0, 0], b, g[..., 1, 1], mid, eps, np.log, np.sqrt)
+
+
+def _metric_expr(a: Any, b: Any, d: Any, mid: int, eps: float, log: Any, sqrt: Any) -> Any:
+    """Metric of the symmetric 2x2 Grammian ``[[a, b], [b, d]]``, for numpy arrays or CasADi expressions.
+
+    ``log`` and ``sqrt`` are the library's functions (numpy's or CasADi's), so both faces share
+    one formula; the compiled DP kernel mirrors it in ``magopt.planners.dp``.
+    """
     delta2 = math.sqrt(eps)
     if mid == 0:
         return 1.0 / (a * d - b * b + eps)
     if mid == 1:
-        return -np.log(a * d - b * b + eps)
+        return -log(a * d - b * b + eps)
     if mid == 2:
         aa = a + delta2
         dd = d + delta2
         return (aa + dd) / (aa * dd - b * b)
     hm = 0.5 * (a - d)
     sm = (_MIN_EIG_SMOOTH * delta2) ** 2
-    lam = 0.5 * (a + d) - np.sqrt(hm * hm + b * b + sm)
-    return -np.log(lam + delta2)
+    lam = 0.5 * (a + d) - sqrt(hm * hm + b * b + sm)
+    return -log(lam + delta2)
 
 
 def information_matrices(m: MagneticMap, xy: ArrayLike, sigma: float, outside: str = "raise") -> NDArray[np.float64]:
@@ -655,22 +662,8 @@ def casadi_metric(G: Any, name: str, eps: float) -> casadi.MX:
     import casadi as ca
 
     mid = metric_id(name)
-    a = G[0, 0]
     b = 0.5 * (G[0, 1] + G[1, 0])
-    d = G[1, 1]
-    delta2 = math.sqrt(eps)
-    if mid == 0:
-        return 1.0 / (a * d - b * b + eps)
-    if mid == 1:
-        return -ca.log(a * d - b * b + eps)
-    if mid == 2:
-        aa = a + delta2
-        dd = d + delta2
-        return (aa + dd) / (aa * dd - b * b)
-    hm = 0.5 * (a - d)
-    sm = (_MIN_EIG_SMOOTH * delta2) ** 2
-    lam = 0.5 * (a + d) - ca.sqrt(hm * hm + b * b + sm)
-    return -ca.log(lam + delta2)
+    return _metric_expr(G[0, 0], b, G[1, 1], mid, eps, ca.log, ca.sqrt)
 
 
 def casadi_grammian_function(
