@@ -1127,10 +1127,9 @@ def _names(text: str) -> list[str]:
 
 
 def _ratios(text: str) -> list[float]:
-    try:
-        return [float(v) for v in text.split(",") if v.strip()]
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from exc
+    from magopt.cli import _floats
+
+    return _floats(text)
 
 
 def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
