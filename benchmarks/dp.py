@@ -21,8 +21,8 @@ import numpy as np
 from tqdm import tqdm
 
 import magopt as mo
-from magopt._bicubic import fit_spline
-from magopt.planners.dp import DPPlanner
+from magopt.guidance.planners.dp import DPPlanner
+from magopt.maps._bicubic import fit_spline
 
 
 def naive_plan(prob: mo.GuidanceProblem, spline, start, actions):

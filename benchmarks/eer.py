@@ -34,9 +34,9 @@ import numpy as np
 from tqdm import tqdm
 
 import magopt as mo
-from magopt.belief import ParticleBelief
-from magopt.grid_belief import GridBelief, diffuse
-from magopt.planners.eer import EERPlanner
+from magopt.estimation.belief import ParticleBelief
+from magopt.estimation.grid_belief import GridBelief, diffuse
+from magopt.guidance.planners.eer import EERPlanner
 
 PUBLISHED_1000_S = 0.78  # s per step, particle-based EER, 1000 particles (see shared/FIGURES.md)
 

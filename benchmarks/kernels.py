@@ -44,7 +44,7 @@ from scipy.special import logsumexp
 
 import magopt as mo
 from magopt.errors import MapFileError
-from magopt.filters import ParticleFilter
+from magopt.estimation.particle_filter import PAPER_P0, ParticleFilter
 
 
 # ------------------------------------------------------------------------------------ helpers
@@ -198,7 +198,7 @@ class NumpyFloor:
         self.p = np.zeros((n, 3))
 
     def initialize(self, pose: NDArray[np.float64]) -> None:
-        self.p = pose + self.rng.standard_normal((self.n, 3)) * np.sqrt(np.diag(mo.filters.PAPER_P0))
+        self.p = pose + self.rng.standard_normal((self.n, 3)) * np.sqrt(np.diag(PAPER_P0))
 
     def _bilinear(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         fx = (x - self.x0) / self.dx

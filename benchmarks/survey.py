@@ -1,4 +1,4 @@
-"""Benchmark: build time of magopt.survey.build_map versus the number of readings.
+"""Benchmark: build time of magopt.maps.survey.build_map versus the number of readings.
 
 Readings are simulated the way a survey robot takes them: stops scattered uniformly over a square,
 four headings per stop (0, 90, 180, 270 deg), Gaussian noise and 2 % large disturbances, from a known
@@ -26,7 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 import magopt as mo
-from magopt.survey import build_map, synthetic_survey
+from magopt.maps.survey import build_map, synthetic_survey
 
 CELL_M = 0.25
 READINGS_PER_CELL = 10.0
@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         "status",
     ]
     print(
-        f"# magopt.survey.build_map, cell {CELL_M} m, {READINGS_PER_CELL:g} readings per cell, noise {SIGMA_NT} nT, "
+        f"# survey.build_map, cell {CELL_M} m, {READINGS_PER_CELL:g} readings per cell, noise {SIGMA_NT} nT, "
         f"{100 * OUTLIER_FRACTION:g} % outliers, solver {args.solver.upper()}, stderr {not args.no_stderr}, "
         f"interpolation {args.interpolation}"
     )

@@ -32,7 +32,7 @@ import psutil
 import xarray as xr
 from tqdm.auto import tqdm
 
-from magopt.experiments import SweepConfig, sweep
+from magopt.experiments.runner import SweepConfig, sweep
 
 NONDETERMINISTIC = ["plan_time", "mean_plan_time_s"]
 
@@ -61,7 +61,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=12, help="runs per timed sweep (default 12)")
     ap.add_argument("--particles", type=int, default=6000, help="particles (default 6000: runs of ~1.4 s)")
-    ap.add_argument("--planner", default="dp" if importlib.util.find_spec("magopt.planners.dp") else "goal")
+    ap.add_argument("--planner", default="dp" if importlib.util.find_spec("magopt.guidance.planners.dp") else "goal")
     ap.add_argument("--map", default="lab")
     args = ap.parse_args()
 

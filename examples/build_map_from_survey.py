@@ -2,7 +2,7 @@
 
 The robot stops at every node of the lab's 25 cm grid and reads the scalar magnetometer facing
 east, north, west and south; the sensor is noisy and a few readings are hit by large disturbances.
-``magopt.survey.build_map`` fits the anomaly and the sinusoidal heading model (robust Huber loss),
+``magopt.maps.survey.build_map`` fits the anomaly and the sinusoidal heading model (robust Huber loss),
 and ``compare`` says how well the fitted map agrees with the truth (the paper's repeated surveys
 agreed to 3 % on average). A second, independent survey gives the repeatability figure.
 
@@ -25,7 +25,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import magopt as mo
-from magopt.survey import Survey, build_map, compare, synthetic_survey
+from magopt.maps.survey import Survey, build_map, compare, synthetic_survey
 
 
 def panel(ax, m, grid, title, cmap="viridis", vlim=None):

@@ -3,20 +3,23 @@
 The public names are re-exported here; see DESIGN.md and the README for the tour.
 """
 
-from magopt import errors, maps, survey
-from magopt.belief import GridBelief, ParticleBelief
+from magopt import errors, maps
 from magopt.errors import MagoptError
-from magopt.filters import GridFilter, ParticleFilter
-from magopt.map import MagneticMap
-from magopt.planners.base import Plan, Planner, PlanStatus
-from magopt.planners.dp import DPPlanner
-from magopt.planners.eer import EERPlanner
-from magopt.planners.goal import GoalPlanner
-from magopt.planners.nlp import NLPPlanner
-from magopt.problem import GuidanceProblem
-from magopt.sensor import Magnetometer
-from magopt.sim import Run, simulate
-from magopt.vehicle import Unicycle
+from magopt.estimation.belief import ParticleBelief
+from magopt.estimation.grid_belief import GridBelief
+from magopt.estimation.grid_filter import GridFilter
+from magopt.estimation.particle_filter import ParticleFilter
+from magopt.estimation.sensor import Magnetometer
+from magopt.estimation.vehicle import Unicycle
+from magopt.guidance.planners.base import Plan, Planner, PlanStatus
+from magopt.guidance.planners.dp import DPPlanner
+from magopt.guidance.planners.eer import EERPlanner
+from magopt.guidance.planners.goal import GoalPlanner
+from magopt.guidance.planners.nlp import NLPPlanner
+from magopt.guidance.problem import GuidanceProblem
+from magopt.maps import survey
+from magopt.maps.grid import MagneticMap
+from magopt.sim.closed_loop import Run, simulate
 
 __all__ = [
     "DPPlanner",

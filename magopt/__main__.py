@@ -2,7 +2,7 @@
 
 import sys
 
-from magopt.cli import main
+from magopt.cli.app import main
 
 __all__: list[str] = []
 

@@ -22,13 +22,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from magopt.map import MagneticMap
+from magopt.maps.grid import MagneticMap
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from magopt.sim import Run
+    from magopt.sim.closed_loop import Run
 
 __all__ = ["bars", "covariance_traces", "entropies", "map_contours", "run_comparison", "save"]
 

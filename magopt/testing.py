@@ -10,7 +10,7 @@ failure listed.
 
 Examples
 --------
->>> from magopt.planners.goal import GoalPlanner
+>>> from magopt.guidance.planners.goal import GoalPlanner
 >>> from magopt.testing import check_planner
 >>> report = check_planner(lambda p: GoalPlanner(p))
 >>> report.ok
@@ -25,14 +25,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from magopt.belief import ParticleBelief
 from magopt.errors import InvalidInputError, PlannerError
-from magopt.map import MagneticMap
-from magopt.planners.base import Plan, Planner, PlanStatus
-from magopt.problem import GuidanceProblem
+from magopt.estimation.belief import ParticleBelief
+from magopt.estimation.vehicle import Unicycle
+from magopt.guidance.planners.base import Plan, Planner, PlanStatus
+from magopt.guidance.problem import GuidanceProblem
+from magopt.maps.grid import MagneticMap
+from magopt.maps.sources import gaussian_source
 from magopt.rng import as_generator
-from magopt.sources import gaussian_source
-from magopt.vehicle import Unicycle
 
 __all__ = ["CheckResult", "PlannerReport", "check_planner", "default_problem", "flat_map", "test_map"]
 
@@ -200,7 +200,7 @@ def check_planner(
 ) -> PlannerReport:
     """Check a planner against the contract every magopt planner must pass.
 
-    Checks: a valid :class:`~magopt.planners.base.Plan` of the right shapes
+    Checks: a valid :class:`~magopt.guidance.planners.base.Plan` of the right shapes
     and units (``omega`` (H,) in rad/s, ``states`` (H + 1, 3) starting at the
     belief mean and following the unicycle, float cost, never NaN); the
     predicted positions keep the map margin from a start inside; the same

@@ -66,12 +66,12 @@ BODIES = {
 
 
 def _sources_module():
-    """Return :mod:`magopt.sources`, also from a source checkout that is not installed."""
+    """Return :mod:`magopt.maps.sources`, also from a source checkout that is not installed."""
     try:
-        from magopt import sources
+        from magopt.maps import sources
     except ImportError:
         sys.path.insert(0, str(HERE.parent))
-        from magopt import sources
+        from magopt.maps import sources
     return sources
 
 

@@ -2,7 +2,7 @@
 
 A 10 m x 10 m square (x, y in [-5, 5] m) at 0.25 m spacing (41 x 41 nodes) holding a
 single Gaussian anomaly ``h = A exp(-r^2 / (2 w^2))`` with ``A = 3000 nT`` and
-``w = 1.5 m`` (:func:`magopt.sources.gaussian_source`). The gradient magnitude peaks at
+``w = 1.5 m`` (:func:`magopt.maps.sources.gaussian_source`). The gradient magnitude peaks at
 ``A / w * exp(-1/2) ~ 1213 nT/m`` on the circle ``r = w`` and is zero at the centre;
 the corners, such as the default start (-4, -4), are flat (a few nT, < 10 nT/m), so a
 sensor with 100 nT noise learns nothing there and a lot near the source. No heading
@@ -33,12 +33,12 @@ Y_RANGE_M = (-5.0, 5.0)
 
 
 def _sources_module():
-    """Return :mod:`magopt.sources`, also from a source checkout that is not installed."""
+    """Return :mod:`magopt.maps.sources`, also from a source checkout that is not installed."""
     try:
-        from magopt import sources
+        from magopt.maps import sources
     except ImportError:
         sys.path.insert(0, str(HERE.parent))
-        from magopt import sources
+        from magopt.maps import sources
     return sources
 
 

@@ -19,7 +19,7 @@ scalar magnetometer 0.3 m above the floor. The anomaly is the total-field anomal
 The Earth field is Florida-like: 45 000 nT, inclination 60 deg (down), declination
 -5 deg (west of north); all magnetisations without an explicit vector are induced
 along it. The heading model (``heading_cos``, ``heading_sin``) is
-:func:`magopt.sources.heading_model_from_sources` for a robot whose body carries an
+:func:`magopt.maps.sources.heading_model_from_sources` for a robot whose body carries an
 80 nT forward / -40 nT left field at the sensor plus a soft-iron part proportional
 to the local vertical anomaly.
 
@@ -89,12 +89,12 @@ HEADING = {"vehicle_field_nT": (80.0, -40.0), "vertical_coupling": (0.02, 0.01)}
 
 
 def _sources_module():
-    """Return :mod:`magopt.sources`, also from a source checkout that is not installed."""
+    """Return :mod:`magopt.maps.sources`, also from a source checkout that is not installed."""
     try:
-        from magopt import sources
+        from magopt.maps import sources
     except ImportError:
         sys.path.insert(0, str(HERE.parent))
-        from magopt import sources
+        from magopt.maps import sources
     return sources
 
 

@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from magopt.cli import main
+from magopt.cli.app import main
 
 
 def test_map_info(capsys):

@@ -9,9 +9,9 @@ import pytest
 
 import magopt as mo
 from magopt.errors import InvalidInputError
-from magopt.planners.base import PlanStatus
-from magopt.planners.dp import DPPlanner, cell_metric_lower_bounds
-from magopt.planners.goal import GoalPlanner
+from magopt.guidance.planners.base import PlanStatus
+from magopt.guidance.planners.dp import DPPlanner, cell_metric_lower_bounds
+from magopt.guidance.planners.goal import GoalPlanner
 from magopt.testing import check_planner, default_problem
 
 ACT_DEG = (-45.0, -22.0, 0.0, 22.0, 45.0)
@@ -156,7 +156,7 @@ def test_high_information_flag(base: mo.GuidanceProblem) -> None:
     near = dp.plan(np.array([1.0, 0.4, 0.0]))  # about one width from the anomaly centre: strong gradients
     far = dp.plan(np.array([-2.6, 2.0, 0.0]))  # a corner: flat
     assert near.info["information_level"] < far.info["information_level"]
-    assert near.info["high_information"] and not far.info["high_information"]
+    assert near.high_information and not far.high_information
 
 
 @pytest.mark.parametrize(

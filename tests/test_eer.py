@@ -1,4 +1,4 @@
-"""Tests of the EER planner (magopt.planners.eer) and of GridBelief (magopt.grid_belief)."""
+"""Tests of the EER planner (magopt.guidance.planners.eer) and of GridBelief (magopt.estimation.grid_belief)."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 import magopt as mo
-from magopt.belief import ParticleBelief
 from magopt.errors import InvalidInputError
-from magopt.grid_belief import GridBelief, diffuse, discrete_gaussian
-from magopt.planners.base import Plan, PlanStatus
-from magopt.planners.eer import EERPlanner, arc_omegas, expected_posterior_entropy
+from magopt.estimation.belief import ParticleBelief
+from magopt.estimation.grid_belief import GridBelief, diffuse, discrete_gaussian
+from magopt.guidance.planners.base import Plan, PlanStatus
+from magopt.guidance.planners.eer import EERPlanner, arc_omegas, expected_posterior_entropy
 
 G = 2000.0  # nT/m on the steep side of the step map
 
@@ -365,7 +365,7 @@ def test_plan_contract(lab, mode, depth):
 
 
 def test_plan_from_pose_and_from_grid_filter_belief(lab):
-    from magopt.grid_filter import GridFilter
+    from magopt.estimation.grid_filter import GridFilter
 
     prob = mo.GuidanceProblem(lab, mo.Unicycle(), goal=(2.0, 2.5))
     pl = EERPlanner(prob)

@@ -13,13 +13,14 @@ import pytest
 import xarray as xr
 
 import magopt as mo
-from magopt import cli, experiments
+from magopt.cli import app as cli
 from magopt.errors import ExperimentError, InvalidInputError
-from magopt.experiments import PlannerSpec, SweepConfig, runs_from_dataset, sweep
-from magopt.filters import ParticleFilter
-from magopt.sim import simulate
+from magopt.estimation.particle_filter import ParticleFilter
+from magopt.experiments import runner as experiments
+from magopt.experiments.runner import PlannerSpec, SweepConfig, runs_from_dataset, sweep
+from magopt.sim.closed_loop import simulate
 
-HAVE_DP = importlib.util.find_spec("magopt.planners.dp") is not None
+HAVE_DP = importlib.util.find_spec("magopt.guidance.planners.dp") is not None
 PLANNERS = ("goal", "dp") if HAVE_DP else ("goal",)
 # wall-clock values differ between any two executions
 NONDETERMINISTIC = ["plan_time", "mean_plan_time_s"]
@@ -144,13 +145,13 @@ def test_sweep_runs_are_the_closed_loops_with_spawned_seeds(reference):
     np.testing.assert_array_equal(ds["w_obs"].values, [0.0, 1.0])
 
 
-ALL_PLANNERS = [n for n in ("goal", "dp", "nlp", "eer") if importlib.util.find_spec(f"magopt.planners.{n}")]
+ALL_PLANNERS = [n for n in ("goal", "dp", "nlp", "eer") if importlib.util.find_spec(f"magopt.guidance.planners.{n}")]
 
 
 @pytest.mark.parametrize("name", ALL_PLANNERS)
 def test_reused_planners_plan_like_fresh_ones(name):
     # a worker reuses one planner per cell between runs; run 1 below ran on the planner of run 0
-    from magopt.planners import build_planner
+    from magopt.guidance.planners import build_planner
 
     cfg = tiny(planners=(name,), ratios=(1.5,), steps=8)
     ds = sweep(cfg, workers=0, progress=False)
@@ -165,7 +166,7 @@ def test_reused_planners_plan_like_fresh_ones(name):
 
 
 def test_windowed_summary_equals_run_summary(reference):
-    from magopt.stats import windowed_summary
+    from magopt.experiments.stats import windowed_summary
 
     ws = windowed_summary(reference, window=3)
     for p in PLANNERS:
@@ -287,7 +288,7 @@ def test_killed_sweep_resumes_to_the_uninterrupted_result(tmp_path):
     out = tmp_path / "killed.nc"
     parts = tmp_path / "killed.nc.parts"
     script = (
-        "from magopt.experiments import SweepConfig, sweep\n"
+        "from magopt.experiments.runner import SweepConfig, sweep\n"
         f"sweep(SweepConfig.from_json({cfg.to_json()!r}), out={str(out)!r}, workers=0, chunk=1, progress=False)\n"
     )
     cmd = [sys.executable, "-c", script]

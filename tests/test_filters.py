@@ -1,4 +1,4 @@
-"""Tests of magopt.filters: the particle filter against a Kalman filter, resampling, recovery, inputs."""
+"""Tests of the particle filter: against a Kalman filter, resampling, recovery, inputs."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import magopt as mo
-from magopt.belief import ParticleBelief
 from magopt.errors import InvalidInputError, MagoptError, OutsideMapError
-from magopt.filters import (
+from magopt.estimation.belief import ParticleBelief
+from magopt.estimation.particle_filter import (
     PAPER_P0,
     FilterEvent,
     FilterEvents,
@@ -22,7 +22,7 @@ from magopt.filters import (
     normalize_log_weights,
     systematic_resample,
 )
-from magopt.vehicle import wrap_angle
+from magopt.estimation.vehicle import wrap_angle
 
 
 # ------------------------------------------------------------------------------------------ fixtures

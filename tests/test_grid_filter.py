@@ -1,4 +1,4 @@
-"""Tests of magopt.grid_filter: exact motion, process-noise variance, Kalman and particle-filter agreement,
+"""Tests of magopt.estimation.grid_filter: exact motion, process-noise variance, Kalman and particle-filter agreement,
 map support, degenerate-weight recovery, heading layers and the simulator interface."""
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ import pytest
 
 import magopt as mo
 from magopt.errors import InvalidInputError, MagoptError, OutsideMapError
-from magopt.filters import ParticleFilter
-from magopt.grid_filter import GridFilter, GridFilterEvents
-from magopt.sensor import Magnetometer
+from magopt.estimation.grid_filter import GridFilter, GridFilterEvents
+from magopt.estimation.particle_filter import ParticleFilter
+from magopt.estimation.sensor import Magnetometer
 
 
 def _linear_map(a=100.0, b=50.0, lo=-3.0, hi=3.0, step=0.25) -> mo.MagneticMap:
@@ -172,7 +172,7 @@ def test_uniform_initialisation_needs_heading_layers(lab):
 
 
 def test_simulator_drives_a_grid_filter(lab):
-    from magopt.planners.eer import EERPlanner
+    from magopt.guidance.planners.eer import EERPlanner
 
     prob = mo.GuidanceProblem(lab, mo.Unicycle(), goal=(2.0, 2.5))
     run = mo.simulate(prob, EERPlanner(prob), GridFilter(lab, prob.vehicle), start=(-2.0, 0.5, 0.0), steps=15, rng=0)

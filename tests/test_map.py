@@ -13,7 +13,6 @@ from hypothesis import strategies as st
 from scipy.interpolate import RectBivariateSpline
 
 from magopt import MagneticMap
-from magopt._bicubic import BicubicTable, locate
 from magopt.errors import (
     InvalidInputError,
     MagoptError,
@@ -23,6 +22,7 @@ from magopt.errors import (
     MapNaNError,
     OutsideMapError,
 )
+from magopt.maps._bicubic import BicubicTable, locate
 
 FACE_RTOL = 1e-9
 
@@ -720,7 +720,7 @@ def test_table_evaluate_is_usable_directly():
 def test_eval_point_is_callable_from_other_numba_kernels():
     import numba
 
-    from magopt._bicubic import eval_point
+    from magopt.maps._bicubic import eval_point
 
     @numba.njit
     def first_order_sum(arrays, pts):

@@ -10,17 +10,17 @@ import pytest
 
 import magopt as mo
 from magopt.errors import InvalidInputError
-from magopt.objectives import METRICS
-from magopt.planners import build_planner
-from magopt.planners.dp import DPPlanner
-from magopt.planners.nlp import (
+from magopt.guidance.objectives import METRICS
+from magopt.guidance.planners import build_planner
+from magopt.guidance.planners.dp import DPPlanner
+from magopt.guidance.planners.nlp import (
     SUCCESS_STATUSES,
     IpoptOptions,
     LocalField,
     NLPPlanner,
     check_derivatives,
 )
-from magopt.sources import gaussian_source
+from magopt.maps.sources import gaussian_source
 from magopt.testing import check_planner, default_problem
 
 START = np.array([-2.0, 0.5, 0.0])
@@ -351,8 +351,8 @@ def test_check_planner_mx_backend() -> None:
 
 
 def test_closed_loop_records_every_status(lab5: mo.GuidanceProblem, lab: mo.MagneticMap) -> None:
-    from magopt.filters import ParticleFilter
-    from magopt.sim import simulate
+    from magopt.estimation.particle_filter import ParticleFilter
+    from magopt.sim.closed_loop import simulate
 
     pl = NLPPlanner(lab5)
     run = simulate(lab5, pl, ParticleFilter(lab, lab5.vehicle, n=200, sigma=100.0), start=START, steps=15,
@@ -364,7 +364,7 @@ def test_closed_loop_records_every_status(lab5: mo.GuidanceProblem, lab: mo.Magn
 
 
 def test_bench_smoke(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from magopt.bench import BenchConfig, _crossover, run_bench
+    from magopt.experiments.bench import BenchConfig, _crossover, run_bench
 
     cfg = BenchConfig(maps=("lab",), horizons=(3, 5), methods=("dp-full", "nlp-shift"), open_loop_states=3,
                       closed_loop_horizons=(3,), seeds=2, particles=50, max_steps=4)

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import magopt as mo
-from magopt import objectives as obj
 from magopt.errors import InvalidInputError
-from magopt.sources import gaussian_source
+from magopt.guidance import objectives as obj
+from magopt.maps.sources import gaussian_source
 
 A_NT, CX, CY, WIDTH = 3000.0, 0.3, -0.2, 1.0
 

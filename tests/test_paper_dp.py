@@ -13,9 +13,9 @@ import pytest
 from scipy import stats
 
 import magopt as mo
-from magopt.filters import ParticleFilter
-from magopt.planners.dp import DPPlanner
-from magopt.sim import simulate
+from magopt.estimation.particle_filter import ParticleFilter
+from magopt.guidance.planners.dp import DPPlanner
+from magopt.sim.closed_loop import simulate
 
 pytestmark = pytest.mark.slow
 

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 import magopt as mo
-from magopt.filters import ParticleFilter
-from magopt.planners.eer import EERPlanner
-from magopt.sim import simulate
-from magopt.stats import paired_test
+from magopt.estimation.particle_filter import ParticleFilter
+from magopt.experiments.stats import paired_test
+from magopt.guidance.planners.eer import EERPlanner
+from magopt.sim.closed_loop import simulate
 
 SEEDS = range(50)
 

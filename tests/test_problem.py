@@ -8,8 +8,8 @@ import pytest
 
 import magopt as mo
 from magopt.errors import InvalidInputError
-from magopt.objectives import METRICS
-from magopt.sources import gaussian_source
+from magopt.guidance.objectives import METRICS
+from magopt.maps.sources import gaussian_source
 
 ACTIONS = np.deg2rad([-45.0, -22.0, 0.0, 22.0, 45.0])
 

@@ -5,7 +5,8 @@ import pytest
 
 import magopt as mo
 from magopt.errors import InvalidInputError
-from magopt.planners.base import Plan, Planner, PlanStatus
+from magopt.estimation.belief import as_belief
+from magopt.guidance.planners.base import Plan, Planner, PlanStatus
 
 
 class ConstantPlanner(Planner):
@@ -24,7 +25,7 @@ class ConstantPlanner(Planner):
     def plan(self, belief, goal=None):
         if self.draws:  # consume planner randomness; must not change the truth
             self.rng.standard_normal(1000)
-        pose = mo.belief.as_belief(belief).mean
+        pose = as_belief(belief).mean
         states = self.problem.vehicle.rollout(pose, np.full(2, self.omega))
         return Plan(omega=np.full(2, self.omega), states=states, cost=0.0, status=self.status)
 

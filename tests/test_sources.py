@@ -1,4 +1,4 @@
-"""Tests of magopt.sources and of the built-in map scripts under maps/."""
+"""Tests of magopt.maps.sources and of the built-in map scripts under maps/."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import numpy as np
 import numpy.testing as npt
 import pytest
 
-from magopt import sources
 from magopt.errors import InvalidInputError
+from magopt.maps import sources
 
 ROOT = Path(__file__).resolve().parents[1]
 MAPS = ROOT / "maps"

@@ -6,7 +6,7 @@ import xarray as xr
 from scipy import stats as sps
 
 from magopt.errors import InvalidInputError
-from magopt.stats import (
+from magopt.experiments.stats import (
     common_window,
     interval,
     mean_ci,

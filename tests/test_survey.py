@@ -1,4 +1,4 @@
-"""Tests of magopt.survey: reading surveys, fitting maps with a heading model, comparing maps, the CLI."""
+"""Tests of magopt.maps.survey: reading surveys, fitting maps with a heading model, comparing maps, the CLI."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import pytest
 import scipy.sparse as sp
 
 import magopt as mo
-from magopt import survey as sv
 from magopt.errors import MagoptError, MapError, SurveyError
-from magopt.survey import Smoothing, Survey, build_map, compare, synthetic_survey
+from magopt.maps import survey as sv
+from magopt.maps.survey import Smoothing, Survey, build_map, compare, synthetic_survey
 
 SIGMA = 5.0  # sensor noise of the synthetic lab surveys, nT
 
@@ -433,7 +433,7 @@ def test_synthetic_survey_reads_the_map(smooth_map):
 # -------------------------------------------------------------------------------------------------- CLI
 def _run(argv):
     # through the real `magopt` command: `magopt map <argv>`
-    from magopt.cli import main
+    from magopt.cli.app import main
 
     return main(["map", *argv])
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 import magopt as mo
-from magopt.belief import ParticleBelief, gaussian_entropy, histogram_entropy
 from magopt.errors import InvalidInputError
-from magopt.vehicle import wrap_angle
+from magopt.estimation.belief import ParticleBelief, gaussian_entropy, histogram_entropy
+from magopt.estimation.vehicle import wrap_angle
 
 
 def flat_map(value=50.0):

@@ -26,12 +26,14 @@ from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from magopt.experiments import SweepConfig, open_results, sweep, write_figures
+from magopt.experiments.runner import SweepConfig, open_results, sweep, write_figures
 
 
 def _available(names: list[str]) -> list[str]:
-    modules = {"goal": "magopt.planners.goal", "dp": "magopt.planners.dp", "nlp": "magopt.planners.nlp",
-               "eer": "magopt.planners.eer"}
+    modules = {
+        "goal": "magopt.guidance.planners.goal", "dp": "magopt.guidance.planners.dp",
+        "nlp": "magopt.guidance.planners.nlp", "eer": "magopt.guidance.planners.eer",
+    }
     return [n for n in names if importlib.util.find_spec(modules[n]) is not None]
 
 

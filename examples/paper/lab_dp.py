@@ -29,9 +29,9 @@ from tqdm import tqdm
 
 import magopt as mo
 from magopt import plot
-from magopt.filters import ParticleFilter
-from magopt.planners.dp import DPPlanner
-from magopt.sim import Run, simulate
+from magopt.estimation.particle_filter import ParticleFilter
+from magopt.guidance.planners.dp import DPPlanner
+from magopt.sim.closed_loop import Run, simulate
 
 START = (-2.0, 0.5, 0.0)
 GOAL = (2.0, 2.5)

@@ -3,7 +3,7 @@
 Paper settings: 1000 particles, P0 = diag(0.1^2, 0.1^2, (2 deg)^2), 100 nT noise, actions
 [-40, -20, 0, 20, 40] deg/s, the belief on the map's 0.25 m cells, W_goal = 1, start
 (-2, 0.5), goal (2, 2.5). Each action is scored over an arc of five 5 cm steps (one cell)
-that turns at its first step and then holds the heading; see magopt.planners.eer.
+that turns at its first step and then holds the heading; see magopt.guidance.planners.eer.
 
 Sign convention: the entropy reduction of a run is H(start) - H(end), the belief's position
 entropy in nats (the particle filter's histogram on the 0.25 m cells). Positive means the
@@ -38,11 +38,11 @@ from tqdm import tqdm
 
 import magopt as mo
 from magopt import plot
-from magopt.filters import ParticleFilter
-from magopt.grid_filter import GridFilter
-from magopt.planners.eer import EERPlanner
-from magopt.sim import Run, simulate
-from magopt.stats import paired_test
+from magopt.estimation.grid_filter import GridFilter
+from magopt.estimation.particle_filter import ParticleFilter
+from magopt.experiments.stats import paired_test
+from magopt.guidance.planners.eer import EERPlanner
+from magopt.sim.closed_loop import Run, simulate
 
 START = (-2.0, 0.5, 0.0)
 GOAL = (2.0, 2.5)
@@ -122,7 +122,7 @@ def main() -> None:
     ap.add_argument("--ratios", default="0,0.5,1,1.5,2", help="W_obs/W_goal ratios of the bar chart")
     ap.add_argument("--filter", choices=("particle", "grid"), default="particle", help="the closed loop's filter")
     ap.add_argument("--goal-scale", choices=("arc", "remaining"), default="arc",
-                    help="normalisation of the goal term (see magopt.planners.eer)")
+                    help="normalisation of the goal term (see magopt.guidance.planners.eer)")
     ap.add_argument("--no-depth3", action="store_true", help="skip the depth-3 comparison (the slow part)")
     ap.add_argument("--workers", type=int, default=2, help="worker processes")
     ap.add_argument("--quick", action="store_true", help="small counts (a smoke run)")

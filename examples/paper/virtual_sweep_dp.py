@@ -26,9 +26,9 @@ from tqdm import tqdm
 
 import magopt as mo
 from magopt import plot
-from magopt.filters import ParticleFilter
-from magopt.planners.dp import DPPlanner
-from magopt.sim import simulate
+from magopt.estimation.particle_filter import ParticleFilter
+from magopt.guidance.planners.dp import DPPlanner
+from magopt.sim.closed_loop import simulate
 
 
 def main() -> None:

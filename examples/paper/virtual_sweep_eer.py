@@ -10,7 +10,7 @@ runs the particle filter with the paper's settings (1000 particles, P0 = diag(0.
 (2 deg)^2), 100 nT), and the planner bins its belief onto the map's 0.25 m cells
 (``belief="grid"``, the paper's choice), one arc of five 5 cm steps per action.
 
-The sweep is run twice, once per normalisation of the goal term (magopt.planners.eer):
+The sweep is run twice, once per normalisation of the goal term (magopt.guidance.planners.eer):
 ``arc`` (the default: progress per arc, the same trade-off on any map and mission) and
 ``remaining`` (progress relative to the remaining distance). On this 8 m mission the
 paper's ratios 0-2 bend the path clearly only with ``remaining``; ``arc`` needs far
@@ -38,9 +38,9 @@ from tqdm import tqdm
 
 import magopt as mo
 from magopt import plot
-from magopt.filters import ParticleFilter
-from magopt.planners.eer import EERPlanner
-from magopt.sim import simulate
+from magopt.estimation.particle_filter import ParticleFilter
+from magopt.guidance.planners.eer import EERPlanner
+from magopt.sim.closed_loop import simulate
 
 
 def main() -> None:
@@ -50,7 +50,7 @@ def main() -> None:
     ap.add_argument("--start", type=float, nargs=3, default=(-4.0, -3.0, 0.0), metavar=("X", "Y", "THETA_DEG"))
     ap.add_argument("--goal", type=float, nargs=2, default=(4.0, -3.0), metavar=("X", "Y"))
     ap.add_argument("--goal-scale", choices=("arc", "remaining", "both"), default="both",
-                    help="normalisation(s) of the goal term (see magopt.planners.eer)")
+                    help="normalisation(s) of the goal term (see magopt.guidance.planners.eer)")
     ap.add_argument("--depth", type=int, default=1, help="EER look-ahead in arcs (1 = the paper)")
     ap.add_argument("--belief", choices=("grid", "particles"), default="grid")
     ap.add_argument("--seed", type=int, default=0)

@@ -1,0 +1,698 @@
+"""Histogram (grid) Bayes filter on a magnetic map: the paper's EER belief recursion.
+
+The filter keeps a :class:`~magopt.estimation.grid_belief.GridBelief`: masses on a
+window of cells (default the larger map spacing, the paper's 0.25 m on its
+lab map) and, optionally, heading layers. One step follows the paper's
+equations for ``bel(x_{k+1} | x_k, u_k)`` and ``bel(x_k | z_k)``:
+
+**Motion update** (:meth:`GridFilter.predict`) — *shift plus process-noise
+convolution*. Each heading layer moves rigidly by ``V dt (cos theta_k,
+sin theta_k)``: the displacement is added to the layer's sub-cell offset and
+whole cells are shifted once the offset passes half a cell, so a 5 cm step on
+25 cm cells moves the mass exactly instead of smearing it (linear
+interpolation of a fractional shift ``f`` would add a numerical variance of
+``f (1 - f)`` cells^2 per step: 0.01 m^2 for 5 cm steps on 25 cm cells, 100
+times the paper's 1 cm process noise). The position noise ``sigma_xy`` is then a convolution with the discrete Gaussian
+kernel (:func:`~magopt.estimation.grid_belief.discrete_gaussian`, ``scipy.ndimage``),
+whose variance is exactly ``(sigma_xy / cell)^2`` cells^2 even when that is far
+below one cell. With one layer (the default, the paper's "heading from the
+filter's estimate") the heading is a Gaussian whose mean follows the yaw rate
+and whose variance grows by ``sigma_theta^2`` per step; it is not corrected by
+readings, and heading errors do not spread the position. With
+``heading_bins=K`` the heading is a histogram of ``K`` layers equally spaced
+on the circle, turned by the yaw rate and convolved with the heading noise,
+and each layer moves with its own heading (so heading uncertainty spreads the
+position as it does for particles; mass moving between layers keeps its
+cell, an error below half a cell for the few per cent that move per step).
+
+**Measurement update** (:meth:`GridFilter.update`) — every occupied cell is
+weighted by the Gaussian likelihood of the reading, ``N(z; h, s^2)`` with
+``h`` the map at the cell (plus its heading model at the layer heading), in
+log space before normalising. By default ``s^2 = sigma^2 + g^T diag(dx^2,
+dy^2) g / 12`` (``g`` the map gradient): the likelihood of the reading taken
+anywhere in the cell, the map linearised over it (``cell_likelihood=False``
+gives the cell-centre likelihood ``s = sigma``).
+
+**The map is the support.** Cells whose position is outside the map (or in a
+masked cell) have probability zero, after every motion update.
+
+**Degenerate weights.** When no mass is left (every occupied cell left the
+map, or a reading is impossible everywhere) the filter does not crash and
+never returns NaN: it counts a *degenerate* event and re-spreads the belief
+as a Gaussian ``N(mu, k (C + diag(dx^2, dy^2, (2 deg)^2)))`` around the last
+good mean and covariance (``k = recovery_inflation``), the particle filter's
+rule; if that Gaussian puts no mass inside the map the valid cells of the
+window are filled uniformly (``uniform_fills``). After recovering in an update
+the reading is applied once more and dropped if it is still impossible.
+Mass that diffuses past the window edge is lost and counted
+(``truncations``); the window follows the belief (it is re-centred by whole
+cells when the mean drifts more than one cell from its centre).
+
+Examples
+--------
+>>> import numpy as np
+>>> import magopt as mo
+>>> from magopt.estimation.grid_filter import GridFilter
+>>> x = np.linspace(0.0, 4.0, 17); y = np.linspace(0.0, 4.0, 17)
+>>> X, Y = np.meshgrid(x, y)
+>>> m = mo.MagneticMap.from_grid(x, y, 100.0 * X + 50.0 * Y)
+>>> gf = GridFilter(m, mo.Unicycle(), sigma=10.0)
+>>> gf.initialize([1.0, 2.0, 0.0])
+>>> gf.predict(0.0)
+>>> gf.update(205.0)
+>>> gf.belief.mean.shape, gf.events.degenerate
+((3,), 0)
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
+from scipy.special import erf
+
+from magopt.errors import InvalidInputError, MagoptError, OutsideMapError
+from magopt.estimation.grid_belief import GridBelief, as_cell, diffuse, discrete_gaussian
+from magopt.estimation.vehicle import Unicycle, wrap_angle
+from magopt.maps.grid import MagneticMap
+from magopt.rng import RngLike, as_generator
+
+__all__ = ["GridFilter", "GridFilterEvent", "GridFilterEvents"]
+
+#: The paper's initial covariance diag(0.1^2, 0.1^2, (2 deg)^2) (m^2, m^2, rad^2).
+_PAPER_P0 = np.diag([0.1**2, 0.1**2, math.radians(2.0) ** 2])
+_THETA0 = math.radians(2.0)
+_MAX_WINDOW = 161
+
+
+class GridFilterEvent(enum.IntEnum):
+    """The most significant thing that happened to the grid filter in a step.
+
+    Ordered by significance: ``NONE < TRUNCATED < RECOVERED``.
+    """
+
+    NONE = 0
+    TRUNCATED = 1
+    RECOVERED = 2
+
+
+@dataclass(frozen=True)
+class GridFilterEvents:
+    """Counts of grid-filter events since the last initialisation.
+
+    Parameters
+    ----------
+    resampled : int
+        Always 0 (a grid filter does not resample; kept so tables line up
+        with the particle filter's events).
+    degenerate : int
+        Predict or update calls after which no probability mass was left.
+    recovered : int
+        Recoveries (re-spreading around the last good estimate).
+    uniform_fills : int
+        Recoveries that filled the window's valid cells uniformly.
+    dropped_readings : int
+        Readings that stayed impossible everywhere even after recovery.
+    truncations : int
+        Steps in which more than ``1e-9`` of the mass diffused out of the window.
+    """
+
+    resampled: int = 0
+    degenerate: int = 0
+    recovered: int = 0
+    uniform_fills: int = 0
+    dropped_readings: int = 0
+    truncations: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        """Return the counts as a plain dict.
+
+        Returns
+        -------
+        dict of str to int
+            Field name to count.
+        """
+        return {k: int(v) for k, v in asdict(self).items()}
+
+
+def _count(v: object, name: str) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+        raise InvalidInputError(f"{name} must be an integer >= 1, got {v!r}")
+    return int(v)
+
+
+def _real(v: object, name: str) -> float:
+    if isinstance(v, (bool, str, bytes)):
+        raise InvalidInputError(f"{name} must be a finite number, got {v!r}")
+    try:
+        f = float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name} must be a finite number, got {v!r}") from None
+    if not math.isfinite(f):
+        raise InvalidInputError(f"{name} must be a finite number, got {v!r}")
+    return f
+
+
+def _shift(a: NDArray[np.float64], ry: int, rx: int) -> NDArray[np.float64]:
+    """Shift a (..., ny, nx) array by whole cells with zero fill (positive = towards higher index)."""
+    if ry == 0 and rx == 0:
+        return a
+    out = np.zeros_like(a)
+    ny, nx = a.shape[-2:]
+    if abs(ry) >= ny or abs(rx) >= nx:
+        return out
+    ys = slice(max(ry, 0), ny + min(ry, 0))
+    yd = slice(max(-ry, 0), ny + min(-ry, 0))
+    xs = slice(max(rx, 0), nx + min(rx, 0))
+    xd = slice(max(-rx, 0), nx + min(-rx, 0))
+    out[..., ys, xs] = a[..., yd, xd]
+    return out
+
+
+class GridFilter:
+    """Histogram Bayes filter over position (and optional heading layers) on a magnetic map.
+
+    Offers the particle filter's interface (:meth:`initialize`,
+    :meth:`predict`, :meth:`update`, :attr:`belief`, :attr:`events`,
+    :meth:`reseed`), so :func:`magopt.sim.closed_loop.simulate` drives either. See the
+    module notes for the algorithm.
+
+    Parameters
+    ----------
+    map : MagneticMap
+        The prior anomaly map (the measurement model).
+    vehicle : Unicycle
+        Motion model and process noise.
+    sigma : float
+        Magnetometer noise standard deviation, nT (> 0). Paper: 100.
+    cell : float or (float, float), optional
+        Cell side(s), metres; default the larger map spacing (the paper's
+        0.25 m cells on its lab map, and the cell of the particle filter's
+        entropy).
+    shape : (int, int), optional
+        Window ``(ny, nx)`` in cells; default twice the map extent plus one
+        cell per axis (so the window covers the map wherever the vehicle
+        is), capped at 161 cells.
+    heading_bins : int, optional
+        Number of heading layers on the circle (>= 2); ``None`` keeps one
+        layer with a Gaussian heading.
+    use_heading : bool
+        Include the map's heading model (if any) in the predicted reading.
+    recovery_inflation : float
+        Factor ``k >= 1`` on the recovery covariance.
+    mass_floor : float
+        Cells lighter than ``mass_floor`` times the heaviest are set to zero
+        after each step (keeps the belief sparse; default 1e-12).
+    cell_likelihood : bool
+        Weight each cell by the likelihood of the reading taken anywhere in
+        it (the map linearised over the cell: variance ``sigma^2 + g^T
+        diag(dx^2, dy^2) g / 12``, ``g`` the gradient) instead of at its
+        centre. Without it a cell is as sharp as a point: on a 0.25 m grid
+        and a 1000 nT/m gradient the reading varies by 250 nT inside one cell,
+        and the centre likelihood overstates what a 100 nT reading reveals.
+    rng : numpy.random.Generator or int or None
+        Accepted for interface parity; the grid filter draws no random numbers.
+
+    Raises
+    ------
+    InvalidInputError
+        A parameter out of range.
+    """
+
+    def __init__(
+        self,
+        map: MagneticMap,
+        vehicle: Unicycle,
+        sigma: float = 100.0,
+        cell: float | tuple[float, float] | None = None,
+        shape: tuple[int, int] | None = None,
+        heading_bins: int | None = None,
+        use_heading: bool = True,
+        recovery_inflation: float = 4.0,
+        mass_floor: float = 1e-12,
+        cell_likelihood: bool = True,
+        rng: RngLike = None,
+    ) -> None:
+        if not isinstance(map, MagneticMap):
+            raise InvalidInputError(f"map must be a MagneticMap, got {type(map).__name__}")
+        if not isinstance(vehicle, Unicycle):
+            raise InvalidInputError(f"vehicle must be a Unicycle, got {type(vehicle).__name__}")
+        s = _real(sigma, "sigma")
+        if not s > 0:
+            raise InvalidInputError(f"sigma must be a finite magnetometer noise > 0 nT, got {sigma!r}")
+        dx, dy = as_cell(max(map.spacing) if cell is None else cell)
+        if shape is None:
+            ex, ey = map.extent
+            shape = (
+                min(2 * math.ceil(ey / dy) + 1, _MAX_WINDOW),
+                min(2 * math.ceil(ex / dx) + 1, _MAX_WINDOW),
+            )
+        try:
+            ny, nx = shape
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"shape must be a pair (ny, nx) of cell counts, got {shape!r}") from None
+        ny, nx = _count(ny, "shape[0]"), _count(nx, "shape[1]")
+        if heading_bins is not None:
+            if _count(heading_bins, "heading_bins") < 2:
+                raise InvalidInputError("heading_bins must be None (one Gaussian heading) or an integer >= 2")
+        if not isinstance(use_heading, (bool, np.bool_)):
+            raise InvalidInputError(f"use_heading must be True or False, got {use_heading!r}")
+        if not isinstance(cell_likelihood, (bool, np.bool_)):
+            raise InvalidInputError(f"cell_likelihood must be True or False, got {cell_likelihood!r}")
+        k = _real(recovery_inflation, "recovery_inflation")
+        if k < 1.0:
+            raise InvalidInputError(f"recovery_inflation must be >= 1, got {recovery_inflation!r}")
+        fl = _real(mass_floor, "mass_floor")
+        if not 0.0 <= fl < 1e-3:
+            raise InvalidInputError(f"mass_floor must be in [0, 1e-3), got {mass_floor!r}")
+        self._map = map
+        self._vehicle = vehicle
+        self._sigma = s
+        self._cell = (dx, dy)
+        self._shape = (ny, nx)
+        self._nh = 1 if heading_bins is None else int(heading_bins)
+        self._use_heading = bool(use_heading) and map.has_heading_model
+        self._inflation = k
+        self._floor = fl
+        self._cell_likelihood = bool(cell_likelihood)
+        self._rng = as_generator(rng)
+        self._p: NDArray[np.float64] | None = None
+        self._origin = np.zeros(2)
+        self._off = np.zeros((self._nh, 2))
+        self._theta = 0.0  # one layer: heading mean; layers: heading of layer 0
+        self._pth = 0.0  # one layer: heading variance
+        self._belief: GridBelief | None = None
+        self._reset_events()
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def map(self) -> MagneticMap:
+        """The filter's map."""
+        return self._map
+
+    @property
+    def vehicle(self) -> Unicycle:
+        """The filter's motion model."""
+        return self._vehicle
+
+    @property
+    def sigma(self) -> float:
+        """Magnetometer noise standard deviation, nT."""
+        return self._sigma
+
+    @property
+    def cell(self) -> tuple[float, float]:
+        """Cell sides ``(dx, dy)``, metres."""
+        return self._cell
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Window shape ``(ny, nx)`` in cells."""
+        return self._shape
+
+    @property
+    def heading_bins(self) -> int | None:
+        """Number of heading layers, or ``None`` for one Gaussian heading."""
+        return None if self._nh == 1 else self._nh
+
+    @property
+    def initialized(self) -> bool:
+        """Whether a belief exists."""
+        return self._p is not None
+
+    @property
+    def events(self) -> GridFilterEvents:
+        """Event counts since the last initialisation."""
+        return GridFilterEvents(
+            degenerate=self._n_degenerate,
+            recovered=self._n_recovered,
+            uniform_fills=self._n_uniform,
+            dropped_readings=self._n_dropped,
+            truncations=self._n_trunc,
+        )
+
+    @property
+    def last_event(self) -> GridFilterEvent:
+        """Most significant event since the last :meth:`predict` (or initialisation)."""
+        return self._last
+
+    @property
+    def belief(self) -> GridBelief:
+        """The current belief (:class:`~magopt.estimation.grid_belief.GridBelief`).
+
+        Returns
+        -------
+        GridBelief
+            Masses, window origin, cell, layer headings and offsets; its
+            ``mean``, ``cov``, ``cov_trace`` and ``entropy`` are the filter's estimate.
+        """
+        p = self._require()
+        if self._belief is None:
+            self._belief = GridBelief(
+                p.copy(), self._origin, self._cell, heading=self._headings(), heading_var=self._heading_var(),
+                offsets=self._off,
+            )
+        return self._belief
+
+    def reseed(self, rng: RngLike) -> None:
+        """Replace the random generator (interface parity; the grid filter draws nothing).
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator or int or None
+            The new generator or seed.
+        """
+        self._rng = as_generator(rng)
+
+    # ------------------------------------------------------------------ initialisation
+    def initialize(self, pose: ArrayLike, cov: ArrayLike | None = None) -> None:
+        """Start from a Gaussian around a pose (zero outside the map); resets the events.
+
+        Parameters
+        ----------
+        pose : array_like, shape (3,)
+            Mean ``[x, y, theta]``; the position must be inside the map.
+        cov : array_like, shape (3, 3), optional
+            Covariance (m^2, rad^2); default the paper's ``P0 = diag(0.1^2,
+            0.1^2, (2 deg)^2)``. Position-heading correlations are ignored.
+
+        Raises
+        ------
+        OutsideMapError
+            The position is outside the map.
+        InvalidInputError
+            Bad shapes, or no mass of the Gaussian lands inside the map.
+        """
+        mu = np.asarray(pose, dtype=float).reshape(-1)
+        if mu.shape != (3,) or not np.all(np.isfinite(mu)):
+            raise InvalidInputError(f"pose must be a finite [x, y, theta] of shape (3,), got {pose!r}")
+        c = _PAPER_P0.copy() if cov is None else np.asarray(cov, dtype=float)
+        if c.shape != (3, 3) or not np.all(np.isfinite(c)) or np.any(np.diag(c) < 0):
+            raise InvalidInputError(f"cov must be a finite (3, 3) covariance with variances >= 0, got {cov!r}")
+        if not bool(self._map.contains(mu[None, :2])[0]):
+            (x0, x1), (y0, y1) = self._map.bounds
+            raise OutsideMapError(
+                f"pose position {mu[:2].tolist()} is outside the map x=[{x0:g}, {x1:g}], y=[{y0:g}, {y1:g}] m"
+            )
+        self._reset_events()
+        if not self._spread(mu, 0.5 * (c + c.T)):
+            raise InvalidInputError(
+                f"the initial Gaussian around {mu.tolist()} puts no mass inside the map within the window"
+            )
+
+    def initialize_uniform(self) -> None:
+        """Uniform over the map's valid cells and over the heading layers (global localisation).
+
+        Raises
+        ------
+        InvalidInputError
+            With one heading layer (a uniform heading needs ``heading_bins``),
+            or when the window is smaller than the map.
+        """
+        if self._nh == 1:
+            raise InvalidInputError("global localisation needs heading layers: build the GridFilter with heading_bins")
+        (x0, x1), (y0, y1) = self._map.bounds
+        ny, nx = self._shape
+        dx, dy = self._cell
+        if nx * dx < (x1 - x0) or ny * dy < (y1 - y0):
+            raise InvalidInputError(
+                f"the window ({nx} x {ny} cells of {dx:g} x {dy:g} m) is smaller than the map; enlarge shape"
+            )
+        self._reset_events()
+        self._fill_uniform(np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0]), 0.0)
+
+    # ------------------------------------------------------------------ the step
+    def predict(self, omega: float, speed: float | None = None) -> None:
+        """Motion update: shift every layer by its displacement, convolve with the process noise.
+
+        Parameters
+        ----------
+        omega : float
+            Commanded yaw rate, rad/s.
+        speed : float, optional
+            Forward speed for this step, m/s (>= 0); default ``vehicle.speed``.
+
+        Raises
+        ------
+        MagoptError
+            The filter has not been initialised.
+        InvalidInputError
+            Non-finite ``omega`` or a bad ``speed``.
+        """
+        p = self._require()
+        om = _real(omega, "omega")
+        v = self._vehicle.speed if speed is None else _real(speed, "speed")
+        if v < 0:
+            raise InvalidInputError(f"speed must be >= 0 m/s, got {speed!r}")
+        veh = self._vehicle
+        dt = veh.dt
+        self._last = GridFilterEvent.NONE
+        th = self._headings()
+        self._off = self._off + v * dt * np.column_stack([np.cos(th), np.sin(th)])
+        if self._nh == 1:
+            self._theta = float(wrap_angle(self._theta + om * dt))
+            self._pth += veh.sigma_theta**2
+        else:
+            self._theta = float(wrap_angle(self._theta + om * dt))
+            dth = 2.0 * math.pi / self._nh
+            var = (veh.sigma_theta / dth) ** 2
+            if var > 0:
+                p = ndimage.convolve1d(p, discrete_gaussian(var), axis=0, mode="wrap")
+        before = float(p.sum())
+        p = self._roll_layers(p)
+        p = diffuse(p, (veh.sigma_xy / self._cell[0]) ** 2, (veh.sigma_xy / self._cell[1]) ** 2)
+        p = self._recentre(p)
+        after = float(p.sum())
+        if before > 0 and (before - after) > 1e-9 * before:
+            self._n_trunc += 1
+            self._mark(GridFilterEvent.TRUNCATED)
+        good = p
+        p = p * self._inside_mask(p)
+        if not float(p.sum()) > 0:
+            self._n_degenerate += 1
+            self._commit(good)
+            b = self.belief
+            self._recover(b.mean, b.cov)
+            return
+        self._commit(p)
+
+    def update(self, z: float, heading: float | None = None) -> None:
+        """Measurement update with one scalar reading.
+
+        Parameters
+        ----------
+        z : float
+            The reading, nT (finite).
+        heading : float, optional
+            Heading (rad) for the map's heading model in every cell; default
+            each layer's heading.
+
+        Raises
+        ------
+        MagoptError
+            The filter has not been initialised.
+        InvalidInputError
+            ``z`` or ``heading`` not finite.
+        """
+        self._require()
+        zf = _real(z, "z (the magnetometer reading in nT)")
+        hd = None if heading is None else _real(heading, "heading")
+        new = self._weighted(zf, hd)
+        if new is not None:
+            self._commit(new)
+            return
+        self._n_degenerate += 1
+        b = self.belief
+        self._recover(b.mean, b.cov)
+        new = self._weighted(zf, hd)
+        if new is None:
+            self._n_dropped += 1
+        else:
+            self._commit(new)
+
+    # ------------------------------------------------------------------ internals
+    def _require(self) -> NDArray[np.float64]:
+        if self._p is None:
+            raise MagoptError("the grid filter has no belief yet; call initialize(pose) first")
+        return self._p
+
+    def _reset_events(self) -> None:
+        self._n_degenerate = 0
+        self._n_recovered = 0
+        self._n_uniform = 0
+        self._n_dropped = 0
+        self._n_trunc = 0
+        self._last = GridFilterEvent.NONE
+
+    def _mark(self, event: GridFilterEvent) -> None:
+        if event > self._last:
+            self._last = event
+
+    def _headings(self) -> NDArray[np.float64]:
+        if self._nh == 1:
+            return np.array([self._theta])
+        return wrap_angle(self._theta + 2.0 * math.pi * np.arange(self._nh) / self._nh)
+
+    def _heading_var(self) -> float:
+        if self._nh == 1:
+            return self._pth
+        return (2.0 * math.pi / self._nh) ** 2 / 12.0
+
+    def _centres(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        ny, nx = self._shape
+        return (
+            self._origin[0] + self._cell[0] * (np.arange(nx) + 0.5),
+            self._origin[1] + self._cell[1] * (np.arange(ny) + 0.5),
+        )
+
+    def _commit(self, p: NDArray[np.float64]) -> None:
+        tot = float(p.sum())
+        p = p / tot
+        if self._floor > 0:
+            p = np.where(p >= self._floor * float(p.max()), p, 0.0)
+            p /= float(p.sum())
+        self._p = p
+        self._belief = None
+
+    def _active(self, p: NDArray[np.float64]) -> tuple[NDArray[np.int64], ...]:
+        return np.nonzero(p > 0)
+
+    def _positions(self, k: NDArray[np.int64], j: NDArray[np.int64], i: NDArray[np.int64]) -> NDArray[np.float64]:
+        xc, yc = self._centres()
+        return np.column_stack([xc[i] + self._off[k, 0], yc[j] + self._off[k, 1]])
+
+    def _inside_mask(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        k, j, i = self._active(p)
+        mask = np.zeros_like(p)
+        if k.size:
+            mask[k, j, i] = self._map.contains(self._positions(k, j, i)).astype(float)
+        return mask
+
+    def _roll_layers(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        r = np.rint(self._off / np.asarray(self._cell)).astype(np.int64)
+        if not np.any(r):
+            return p
+        out = p.copy()
+        for k in np.flatnonzero(np.any(r != 0, axis=1)):
+            out[k] = _shift(p[k], int(r[k, 1]), int(r[k, 0]))
+        self._off = self._off - r * np.asarray(self._cell)
+        return out
+
+    def _recentre(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        tot = float(p.sum())
+        if not tot > 0:
+            return p
+        ny, nx = self._shape
+        lm = p.sum(axis=(1, 2))
+        mi = float(np.sum(p.sum(axis=1) @ (np.arange(nx) + 0.5))) / tot + float(lm @ self._off[:, 0]) / (
+            tot * self._cell[0]
+        )
+        mj = float(np.sum(p.sum(axis=2) @ (np.arange(ny) + 0.5))) / tot + float(lm @ self._off[:, 1]) / (
+            tot * self._cell[1]
+        )
+        si = round(mi - nx / 2.0)
+        sj = round(mj - ny / 2.0)
+        if abs(si) <= 1 and abs(sj) <= 1:
+            return p
+        self._origin = self._origin + np.array([si * self._cell[0], sj * self._cell[1]])
+        return _shift(p, -sj, -si)
+
+    def _weighted(self, z: float, heading: float | None) -> NDArray[np.float64] | None:
+        p = self._require()
+        k, j, i = self._active(p)
+        xy = self._positions(k, j, i)
+        th: NDArray[np.float64] | float | None = None
+        if self._use_heading:
+            th = self._headings()[k] if heading is None else heading
+        h = self._map.value(xy, heading=th, outside="nan")
+        sg = np.full(h.shape, self._sigma)
+        if self._cell_likelihood:
+            g = self._map.gradient(xy, outside="nan")
+            var = (g[:, 0] ** 2 * self._cell[0] ** 2 + g[:, 1] ** 2 * self._cell[1] ** 2) / 12.0
+            sg = np.sqrt(self._sigma**2 + var)
+        r = (z - h) / sg
+        ll = -0.5 * r * r - np.log(sg)
+        ll[~np.isfinite(ll)] = -math.inf
+        mx = float(np.max(ll)) if ll.size else -math.inf
+        if mx == -math.inf:
+            return None
+        w = p[k, j, i] * np.exp(ll - mx)
+        if not float(w.sum()) > 0:
+            return None
+        out = np.zeros_like(p)
+        out[k, j, i] = w
+        return out
+
+    def _spread(self, mu: NDArray[np.float64], c: NDArray[np.float64]) -> bool:
+        """Put a Gaussian around ``mu`` into a window centred on it; False if no mass lands in the map."""
+        ny, nx = self._shape
+        dx, dy = self._cell
+        i0 = math.floor(float(mu[0]) / dx) - nx // 2
+        j0 = math.floor(float(mu[1]) / dy) - ny // 2
+        self._origin = np.array([i0 * dx, j0 * dy])
+        self._off = np.zeros((self._nh, 2))
+        cpos = c.copy()
+        cpos[2, :] = cpos[:, 2] = 0.0
+        try:
+            g = GridBelief.gaussian(mu, cpos, self._origin, self._cell, self._shape)
+        except InvalidInputError:
+            return False
+        pos = np.asarray(g.prob[0])
+        sd = math.sqrt(max(float(c[2, 2]), 0.0))
+        if self._nh == 1:
+            self._theta = float(wrap_angle(mu[2]))
+            self._pth = float(c[2, 2])
+            p = pos[None].copy()
+        else:
+            self._theta = float(wrap_angle(mu[2]))
+            dth = 2.0 * math.pi / self._nh
+            r = wrap_angle(dth * np.arange(self._nh))
+            if sd == 0:
+                hm = np.zeros(self._nh)
+                hm[0] = 1.0
+            else:
+                hm = np.zeros(self._nh)
+                for wrap in (-2 * math.pi, 0.0, 2 * math.pi):
+                    a = (r + wrap - dth / 2) / (sd * math.sqrt(2.0))
+                    b = (r + wrap + dth / 2) / (sd * math.sqrt(2.0))
+                    hm += 0.5 * (erf(b) - erf(a))
+            p = hm[:, None, None] * pos[None]
+        p = p * self._inside_mask(p)
+        if not float(p.sum()) > 0:
+            return False
+        self._commit(p)
+        return True
+
+    def _fill_uniform(self, centre: NDArray[np.float64], theta: float) -> None:
+        ny, nx = self._shape
+        dx, dy = self._cell
+        i0 = math.floor(float(centre[0]) / dx) - nx // 2
+        j0 = math.floor(float(centre[1]) / dy) - ny // 2
+        self._origin = np.array([i0 * dx, j0 * dy])
+        self._off = np.zeros((self._nh, 2))
+        self._theta = float(wrap_angle(theta))
+        if self._nh == 1:
+            self._pth = max(self._pth, (math.pi / 2) ** 2)
+        p = np.ones((self._nh, ny, nx))
+        p = p * self._inside_mask(p)
+        if not float(p.sum()) > 0:  # pragma: no cover - the window always holds map cells
+            raise MagoptError("the grid window holds no valid map cell")
+        self._commit(p)
+
+    def _recover(self, mean: NDArray[np.float64], cov: NDArray[np.float64]) -> None:
+        dx, dy = self._cell
+        c = self._inflation * (0.5 * (cov + cov.T) + np.diag([dx * dx, dy * dy, _THETA0 * _THETA0]))
+        self._n_recovered += 1
+        self._mark(GridFilterEvent.RECOVERED)
+        centre = mean.copy()
+        if not bool(self._map.contains(centre[None, :2])[0]):
+            (x0, x1), (y0, y1) = self._map.bounds
+            centre[0] = min(max(centre[0], x0), x1)
+            centre[1] = min(max(centre[1], y0), y1)
+        if not self._spread(centre, c):
+            self._n_uniform += 1
+            self._fill_uniform(centre[:2], float(centre[2]))
