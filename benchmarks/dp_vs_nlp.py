@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import sys
 
-from magopt.experiments.bench import main
+from magopt.cli.bench_cmd import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -38,7 +38,7 @@ from magopt.estimation.belief import ParticleBelief
 from magopt.estimation.grid_belief import GridBelief, diffuse
 from magopt.guidance.planners.eer import EERPlanner
 
-PUBLISHED_1000_S = 0.78  # s per step, particle-based EER, 1000 particles (see shared/FIGURES.md)
+PUBLISHED_1000_S = 0.78  # s per step, a public particle-based EER implementation, 1000 particles
 
 
 def setting():

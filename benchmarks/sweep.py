@@ -32,7 +32,7 @@ import psutil
 import xarray as xr
 from tqdm.auto import tqdm
 
-from magopt.experiments.runner import SweepConfig, sweep
+from magopt.experiments import SweepConfig, sweep
 
 NONDETERMINISTIC = ["plan_time", "mean_plan_time_s"]
 

@@ -1,6 +1,6 @@
 """magopt: optimal-control formulations for information-aware magnetic-anomaly navigation.
 
-The public names are re-exported here; see DESIGN.md and the README for the tour.
+The public names are re-exported here; see the README for a tour and docs/architecture.md for the layout.
 """
 
 from magopt import errors, maps
@@ -20,6 +20,7 @@ from magopt.guidance.problem import GuidanceProblem
 from magopt.maps import survey
 from magopt.maps.grid import MagneticMap
 from magopt.sim.closed_loop import Run, simulate
+from magopt.sim.scenario import Scenario
 
 __all__ = [
     "DPPlanner",
@@ -38,6 +39,7 @@ __all__ = [
     "PlanStatus",
     "Planner",
     "Run",
+    "Scenario",
     "Unicycle",
     "errors",
     "maps",

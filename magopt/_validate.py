@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from magopt.errors import InvalidInputError
 
-__all__ = ["choice", "finite", "integer", "nonneg", "position", "positive", "vector"]
+__all__ = ["choice", "covariance", "finite", "flag", "integer", "nonneg", "pose", "position", "positive", "vector"]
 
 
 def _describe(low: float | None, strict: bool, high: float | None, allow_inf: bool) -> str:
@@ -287,3 +287,90 @@ def position(name: str, value: Any) -> NDArray[np.float64]:
     if g.shape != (2,) or not bool(np.all(np.isfinite(g))):
         raise InvalidInputError(f"{name} must be two finite numbers (x, y) in metres, got {value!r}")
     return g
+
+
+def flag(name: str, value: Any, *, error: type[Exception] = InvalidInputError) -> bool:
+    """Check a boolean switch (``True``/``False`` or a numpy bool; not 0/1, not a string).
+
+    Parameters
+    ----------
+    name : str
+        Argument name for the message.
+    value : object
+        The value.
+    error : type of Exception
+        The exception class to raise.
+
+    Returns
+    -------
+    bool
+        The value as a Python bool.
+
+    Examples
+    --------
+    >>> flag("use_heading", True)
+    True
+    """
+    if not isinstance(value, bool | np.bool_):
+        raise error(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def pose(name: str, value: Any) -> NDArray[np.float64]:
+    """Check one pose ``[x, y, theta]`` (metres, radians) of shape exactly ``(3,)``.
+
+    Parameters
+    ----------
+    name : str
+        Argument name for the message (e.g. ``"pose"``).
+    value : array_like, shape (3,)
+        The pose.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        A new float array.
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name} must be [x, y, theta] (shape (3,)), got {value!r}") from None
+    if arr.shape != (3,):
+        raise InvalidInputError(f"{name} must have shape (3,) as [x, y, theta], got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidInputError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+def covariance(name: str, value: Any, n: int) -> NDArray[np.float64]:
+    """Check a symmetric positive semi-definite ``(n, n)`` covariance (round-off tolerated).
+
+    Parameters
+    ----------
+    name : str
+        Argument name for the message (e.g. ``"cov"``).
+    value : array_like, shape (n, n)
+        The covariance (units squared of the state, e.g. m^2 and rad^2).
+    n : int
+        The state dimension.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        The symmetrised covariance ``(C + C^T) / 2``.
+    """
+    try:
+        c = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name} must be a ({n}, {n}) array of numbers, got {value!r}") from None
+    if c.shape != (n, n):
+        raise InvalidInputError(f"{name} must have shape ({n}, {n}), got shape {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise InvalidInputError(f"{name} must be finite")
+    scale = max(float(np.max(np.abs(c))), 1e-300)
+    if not np.allclose(c, c.T, rtol=1e-9, atol=1e-12 * scale):
+        raise InvalidInputError(f"{name} must be symmetric, got {c.tolist()}")
+    lam = np.linalg.eigvalsh(0.5 * (c + c.T))
+    if float(lam[0]) < -1e-9 * scale:
+        raise InvalidInputError(f"{name} must be positive semi-definite; its smallest eigenvalue is {float(lam[0]):g}")
+    return 0.5 * (c + c.T)

@@ -30,10 +30,17 @@ if TYPE_CHECKING:
 
     from magopt.sim.closed_loop import Run
 
-__all__ = ["bars", "covariance_traces", "entropies", "map_contours", "run_comparison", "save"]
+__all__ = ["bars", "covariance_traces", "entropies", "map_contours", "pyplot", "run_comparison", "save"]
 
 
-def _plt() -> Any:
+def pyplot() -> Any:
+    """Return ``matplotlib.pyplot``, selecting the Agg backend when no display and no ``MPLBACKEND`` is set.
+
+    Returns
+    -------
+    module
+        ``matplotlib.pyplot``.
+    """
     import matplotlib
 
     if not os.environ.get("DISPLAY") and not os.environ.get("MPLBACKEND"):
@@ -41,6 +48,8 @@ def _plt() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
+
+
 
 
 def save(fig: Figure, path: str | Path | None, dpi: int = 130) -> Figure:
@@ -64,7 +73,7 @@ def save(fig: Figure, path: str | Path | None, dpi: int = 130) -> Figure:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(p, dpi=dpi, bbox_inches="tight")
-    _plt().close(fig)
+    pyplot().close(fig)
     return fig
 
 
@@ -91,7 +100,7 @@ def map_contours(
     matplotlib.figure.Figure
         The figure.
     """
-    plt = _plt()
+    plt = pyplot()
     if ax is None:
         fig, ax = plt.subplots(figsize=(7, 5))
     else:
@@ -141,7 +150,7 @@ def run_comparison(
     matplotlib.figure.Figure
         The figure.
     """
-    plt = _plt()
+    plt = pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(13, 4.8), gridspec_kw={"width_ratios": [1.4, 1]}, layout="constrained")
     map_contours(m, ax=a1)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -170,7 +179,7 @@ def run_comparison(
 def _series(
     runs_by_label: dict[str, Sequence[Run]], attr: str, ylabel: str, path: str | Path | None, log: bool
 ) -> Figure:
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for lab, runs in runs_by_label.items():
         n = min(getattr(r, attr).size for r in runs)
@@ -259,7 +268,7 @@ def bars(
     matplotlib.figure.Figure
         The figure.
     """
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4))
     ax.bar(np.arange(len(labels)), means, yerr=errors, capsize=4, color="tab:blue", alpha=0.8)
     ax.set_xticks(np.arange(len(labels)), list(labels))

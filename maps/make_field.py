@@ -137,7 +137,10 @@ def sources_tables(seed=SEED):
 
 
 def build(seed=SEED):
-    """Return the outdoor map as an ``xarray.Dataset`` (DESIGN.md map layout)."""
+    """Return the outdoor map as an ``xarray.Dataset``.
+
+    The netCDF map layout of :mod:`magopt.maps.io` (see ``docs/architecture.md``).
+    """
     import xarray as xr
 
     src = _sources_module()

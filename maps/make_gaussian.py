@@ -48,7 +48,10 @@ def _axis(lo, hi, step):
 
 
 def build(seed=SEED):
-    """Return the virtual-scenario map as an ``xarray.Dataset`` (DESIGN.md map layout)."""
+    """Return the virtual-scenario map as an ``xarray.Dataset``.
+
+    The netCDF map layout of :mod:`magopt.maps.io` (see ``docs/architecture.md``).
+    """
     import xarray as xr
 
     src = _sources_module()

@@ -212,3 +212,44 @@ def test_check_planner_accepts_an_instance() -> None:
     assert [r.name for r in report.results] == [
         "valid_plan_inside", "deterministic", "goal_reached", "edge_start", "flat_map"
     ]
+
+
+def test_pure_goal_problem_shares_the_normalization(base: mo.GuidanceProblem) -> None:
+    w0 = base.with_weights(w_obs=0.0)
+    assert w0.w_obs == 0.0 and w0.w_goal == base.w_goal
+    assert w0.normalization is base.normalization
+    assert DPPlanner(base)._goal_problem().normalization is base.normalization
+
+
+def test_registry_builds_every_planner_with_its_own_options(base: mo.GuidanceProblem) -> None:
+    from magopt.guidance.planners import PLANNER_NAMES, PLANNERS, build_planner, make_planner, rate_options
+
+    assert PLANNER_NAMES == ("goal", "dp", "nlp", "eer") == tuple(PLANNERS)
+    assert make_planner("dp", base, actions_deg=[-30, 0, 30]).actions_deg == (-30.0, 0.0, 30.0)
+    assert make_planner("goal", base, max_rate_deg=20.0).max_rate_deg == 20.0
+    assert rate_options("goal", [-30, 10]) == {"max_rate_deg": 30.0}
+    assert rate_options("eer", [-30, 10]) == {"actions_deg": [-30, 10]}
+    assert rate_options("dp", None) == {}
+    assert build_planner("goal", base, actions_deg=[-10, 10]).max_rate_deg == 10.0
+    with pytest.raises(InvalidInputError, match="actions_deg"):
+        make_planner("dp", base, max_rate_deg=10.0)
+    with pytest.raises(InvalidInputError, match="unknown planner"):
+        make_planner("astar", base)
+
+
+def test_steering_helpers(base: mo.GuidanceProblem) -> None:
+    from magopt.guidance.planners import steering
+
+    pose = np.array([0.3, -0.2, 0.4])
+    x, y, th = steering.unicycle_step(pose[0], pose[1], pose[2], 0.1, base.vehicle.speed, base.vehicle.dt)
+    np.testing.assert_allclose([x, y, th], base.vehicle.step(pose, 0.1)[0], rtol=0, atol=1e-15)
+    acts = np.radians([-45.0, 0.0, 45.0])
+    om = steering.turn_back(base, pose, acts, 4)
+    assert om.shape == (4,) and set(om.tolist()) <= set(acts.tolist())
+    c = steering.map_centre(base)
+    ends = [np.full(3, a) for a in acts]
+    k = steering.nearest_to_centre(base, pose, ends)
+    d = [np.hypot(*(base.vehicle.rollout(pose, e)[-1, :2] - c)) for e in ends]
+    assert k == int(np.argmin(d))
+    omega, turned = steering.pursuit(base, pose, 5, base.goal_xy, np.radians(45.0))
+    assert omega.shape == (5,) and np.all(np.abs(omega) <= np.radians(45.0) + 1e-12) and not turned

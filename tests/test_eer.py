@@ -462,6 +462,25 @@ def test_infeasible_turns_back_inside(lab):
     assert abs(math.degrees(plan.first)) == pytest.approx(40.0)
 
 
+@pytest.mark.parametrize("mode", ["grid", "particles"])
+def test_high_information_near_a_strong_anomaly_not_in_a_flat_corner(lab, mode):
+    # the steepest and the flattest point of a lattice over the lab map (1 m inside its edges)
+    X, Y = np.meshgrid(np.linspace(-2.0, 2.0, 30), np.linspace(0.0, 2.0, 20))
+    xy = np.column_stack([X.ravel(), Y.ravel()])
+    g = np.hypot(*lab.gradient(xy).T)
+    steep, flat = xy[int(np.argmax(g))], xy[int(np.argmin(g))]
+    assert g.max() > 1000.0 and g.min() < 50.0  # nT/m: a strong anomaly and flat ground
+    pl = EERPlanner(mo.GuidanceProblem(lab, mo.Unicycle(), goal=(2.0, 2.5)), belief=mode)
+    hot = pl.plan(_gauss_particles([*steep, 0.0], 0.1, n=1000))
+    cold = pl.plan(_gauss_particles([*flat, 0.0], 0.1, n=1000))
+    assert hot.high_information is True and cold.high_information is False
+    # the rule: the largest EER of the arcs against a linear reading at signal-to-noise ratio 1
+    assert max(hot.info["eer"]) >= 0.5 * math.log(2.0) > max(cold.info["eer"])
+    # a stricter threshold turns it off; no planner-specific side channel in info
+    strict = EERPlanner(pl.problem, belief=mode, high_info_snr=1e6).plan(_gauss_particles([*steep, 0.0], 0.1, n=1000))
+    assert strict.high_information is False and "high_information" not in hot.info
+
+
 def test_arcs_and_names(lab):
     np.testing.assert_allclose(arc_omegas([0.1, -0.2], 3, "turn"), [[0.1, 0, 0], [-0.2, 0, 0]])
     np.testing.assert_allclose(arc_omegas([0.1], 2, "hold"), [[0.1, 0.1]])
@@ -490,6 +509,7 @@ def test_arcs_and_names(lab):
         {"goal_scale": "mission"},
         {"subcells": 0},
         {"cell_likelihood": 1},
+        {"high_info_snr": 0.0},
     ],
 )
 def test_bad_parameters_raise(lab, kw):

@@ -16,8 +16,8 @@ import magopt as mo
 from magopt.cli import app as cli
 from magopt.errors import ExperimentError, InvalidInputError
 from magopt.estimation.particle_filter import ParticleFilter
+from magopt.experiments import PlannerSpec, SweepConfig, runs_from_dataset, sweep
 from magopt.experiments import runner as experiments
-from magopt.experiments.runner import PlannerSpec, SweepConfig, runs_from_dataset, sweep
 from magopt.sim.closed_loop import simulate
 
 HAVE_DP = importlib.util.find_spec("magopt.guidance.planners.dp") is not None
@@ -53,7 +53,7 @@ def results_file(tmp_path_factory):
 @pytest.mark.parametrize(
     ("kw", "match"),
     [
-        ({"ratios": (0.0, -1.0)}, "ratio must be >= 0, got -1"),
+        ({"ratios": (0.0, -1.0)}, "ratio must be a finite number >= 0, got -1"),
         ({"ratios": (0.0, float("nan"))}, "ratio must be a finite number"),
         ({"ratios": (1.0, 1.0)}, "repeat"),
         ({"ratios": ()}, "at least one"),
@@ -122,7 +122,8 @@ def test_sweep_runs_are_the_closed_loops_with_spawned_seeds(reference):
     ds = reference
     assert dict(ds["cov_trace"].sizes) == {"map": 1, "planner": len(PLANNERS), "ratio": 2, "run": 2, "time": 7}
     assert list(ds["planner"].values) == list(PLANNERS)
-    prob, start, settings = cli.problem_from_args(experiments._namespace(tiny(), "lab", 1.0))
+    sc = tiny().scenario("lab", 1.0)
+    prob, start, settings = sc.problem(), sc.start_pose, {"p0": sc.p0}
     child = np.random.SeedSequence(11).spawn(2)[1]
     pf = ParticleFilter(prob.map, prob.vehicle, n=40, sigma=prob.sigma)
     direct = simulate(prob, mo.GoalPlanner(prob), pf, start=start, steps=6, rng=child, p0=settings["p0"])
@@ -155,7 +156,8 @@ def test_reused_planners_plan_like_fresh_ones(name):
 
     cfg = tiny(planners=(name,), ratios=(1.5,), steps=8)
     ds = sweep(cfg, workers=0, progress=False)
-    prob, start, settings = cli.problem_from_args(experiments._namespace(cfg, "lab", 1.5))
+    sc = cfg.scenario("lab", 1.5)
+    prob, start, settings = sc.problem(), sc.start_pose, {"p0": sc.p0}
     for i, child in enumerate(np.random.SeedSequence(11).spawn(2)):
         pf = ParticleFilter(prob.map, prob.vehicle, n=40, sigma=prob.sigma)
         fresh = simulate(prob, build_planner(name, prob), pf, start=start, steps=8, rng=child, p0=settings["p0"])
@@ -288,7 +290,7 @@ def test_killed_sweep_resumes_to_the_uninterrupted_result(tmp_path):
     out = tmp_path / "killed.nc"
     parts = tmp_path / "killed.nc.parts"
     script = (
-        "from magopt.experiments.runner import SweepConfig, sweep\n"
+        "from magopt.experiments import SweepConfig, sweep\n"
         f"sweep(SweepConfig.from_json({cfg.to_json()!r}), out={str(out)!r}, workers=0, chunk=1, progress=False)\n"
     )
     cmd = [sys.executable, "-c", script]
@@ -393,3 +395,25 @@ def test_map_files_are_hashed_and_changed_maps_not_mixed(tmp_path):
     mo.MagneticMap.from_grid(x, x, 900.0 * np.exp(-((X - 2.5) ** 2 + (Y - 2.0) ** 2))).save(path)
     with pytest.raises(ExperimentError, match="other contents of the map"):
         sweep(dataclasses.replace(cfg, runs=3), out=out, workers=0, resume=True, progress=False)
+
+
+def test_filter_events_are_stored_and_read_by_name(reference):
+    # every event of the one FilterEvent enum has its own code (the grid filter's "truncated" is no longer "other")
+    from magopt.estimation.filtering import FilterEvent
+    from magopt.experiments import records
+
+    assert {e.name.lower() for e in FilterEvent} <= set(records.FILTER_EVENTS)
+    names = records.code_names(reference["filter_event"])
+    assert names[-1] == "past_end" and set(names.values()) == {"past_end", *records.FILTER_EVENTS}
+    # records written with another code table (an older magopt: recovered=2, other=3) are recoded by name
+    rec = records.tasks_from_grid(reference)
+    old = ("none", "resampled", "recovered", "other")
+    codes = {"none": 0, "resampled": 1, "recovered": 2}
+    new_codes = rec["filter_event"].values
+    inverse = {v: k for k, v in records.code_names(rec["filter_event"]).items()}
+    legacy = np.vectorize(lambda c: -1 if c < 0 else codes[records.FILTER_EVENTS[c]])(new_codes).astype(np.int8)
+    legacy_rec = rec.assign(filter_event=(rec["filter_event"].dims, legacy, {
+        "flag_values": np.arange(-1, len(old), dtype=np.int8), "flag_meanings": " ".join(("past_end", *old))}))
+    back = records.concat_records([legacy_rec])
+    np.testing.assert_array_equal(back["filter_event"].values, new_codes)
+    assert inverse["recovered"] == records.FILTER_EVENTS.index("recovered")

@@ -13,15 +13,9 @@ from hypothesis import strategies as st
 import magopt as mo
 from magopt.errors import InvalidInputError, MagoptError, OutsideMapError
 from magopt.estimation.belief import ParticleBelief
-from magopt.estimation.particle_filter import (
-    PAPER_P0,
-    FilterEvent,
-    FilterEvents,
-    ParticleFilter,
-    effective_sample_size,
-    normalize_log_weights,
-    systematic_resample,
-)
+from magopt.estimation.filtering import PAPER_P0, FilterEvent, FilterEvents
+from magopt.estimation.particle_filter import ParticleFilter
+from magopt.estimation.resample import effective_sample_size, normalize_log_weights, systematic_resample
 from magopt.estimation.vehicle import wrap_angle
 
 

@@ -10,7 +10,8 @@ import pytest
 
 import magopt as mo
 from magopt.errors import InvalidInputError, MagoptError, OutsideMapError
-from magopt.estimation.grid_filter import GridFilter, GridFilterEvents
+from magopt.estimation.filtering import FilterEvents
+from magopt.estimation.grid_filter import GridFilter
 from magopt.estimation.particle_filter import ParticleFilter
 from magopt.estimation.sensor import Magnetometer
 
@@ -178,7 +179,7 @@ def test_simulator_drives_a_grid_filter(lab):
     run = mo.simulate(prob, EERPlanner(prob), GridFilter(lab, prob.vehicle), start=(-2.0, 0.5, 0.0), steps=15, rng=0)
     assert run.steps == 15
     assert np.all(np.isfinite(run.entropy)) and np.all(np.isfinite(run.estimate))
-    assert set(GridFilterEvents().as_dict()) <= set(run.filter_events)
+    assert set(FilterEvents().as_dict()) <= set(run.filter_events)
     again = mo.simulate(prob, EERPlanner(prob), GridFilter(lab, prob.vehicle), start=(-2.0, 0.5, 0.0), steps=15, rng=0)
     np.testing.assert_array_equal(run.estimate, again.estimate)
 

@@ -158,7 +158,8 @@ def test_nothing_outside_the_cli_imports_it() -> None:
         f"{m} imports {t}"
         for m, ts in sorted(GRAPH.items())
         for t in ts
-        if (t == "magopt.cli" or t.startswith("magopt.cli.")) and not (m.startswith("magopt.cli") or m == "magopt.__main__")
+        if (t == "magopt.cli" or t.startswith("magopt.cli."))
+        and not (m.startswith("magopt.cli") or m == "magopt.__main__")
     ]
     assert bad == []
 
@@ -177,3 +178,12 @@ def test_no_pointer_outside_the_repository() -> None:
         if p.suffix in (".md", ".py") and "DESIGN.md" in p.read_text(encoding="utf-8")
     ]
     assert bad == []
+
+
+def test_every_package_is_installed() -> None:
+    """A sub-package missing from pyproject's explicit package list would be left out of a wheel."""
+    import tomllib
+
+    listed = set(tomllib.loads((PKG.parent / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(PKG.parent).parts) for p in PKG.rglob("__init__.py")}
+    assert found - listed == set()

@@ -364,7 +364,8 @@ def test_closed_loop_records_every_status(lab5: mo.GuidanceProblem, lab: mo.Magn
 
 
 def test_bench_smoke(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from magopt.experiments.bench import BenchConfig, _crossover, run_bench
+    from magopt.experiments.bench import BenchConfig, run_bench
+    from magopt.experiments.bench_report import crossover as _crossover
 
     cfg = BenchConfig(maps=("lab",), horizons=(3, 5), methods=("dp-full", "nlp-shift"), open_loop_states=3,
                       closed_loop_horizons=(3,), seeds=2, particles=50, max_steps=4)

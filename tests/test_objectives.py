@@ -154,3 +154,29 @@ def test_info_statistics_deterministic() -> None:
     a = obj.info_statistics(m, "neg_logdet", **kw)
     b = obj.info_statistics(m, "neg_logdet", **kw)
     assert a == b and a.samples > 1000 and a.scale > 0
+
+
+@pytest.mark.parametrize("metric", obj.GRAMMIAN_METRICS)
+def test_three_metric_faces_are_equal(metric: str) -> None:
+    # one formula, bound to numpy, CasADi and (compiled) math: all faces agree
+    from magopt.guidance import metrics
+
+    rng = np.random.default_rng(3)
+    eps = 0.7
+    mid = metrics.metric_id(metric)
+    delta2, smooth = metrics.metric_constants(eps)
+    Gs = []
+    for _ in range(20):
+        o = rng.normal(size=(2, 2)) * rng.uniform(0.01, 10.0)
+        Gs.append(o.T @ o)
+    Gs.append(np.eye(2) * 3.0)  # isotropic: the smoothed min_eig
+    Gs.append(np.zeros((2, 2)))
+    G = np.array(Gs)
+    vnp = metrics.metric_value(G, metric, eps)
+    S = ca.SX.sym("G", 2, 2)
+    fca = ca.Function("m", [S], [metrics.casadi_metric(S, metric, eps)])
+    vca = np.array([float(fca(g)) for g in G])
+    vnb = np.array([metrics.metric_kernel(g[0, 0], g[0, 1], g[1, 1], mid, eps, delta2, smooth) for g in G])
+    np.testing.assert_allclose(vca, vnp, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(vnb, vnp, rtol=1e-12, atol=1e-12)
+    assert metrics.trace_inverse_kernel(2.0, 0.5, 3.0) == metrics.trace_inverse(2.0, 0.5, 3.0)

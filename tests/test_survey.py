@@ -121,8 +121,8 @@ def test_least_squares_matches_sparse_normal_equations(smooth_map):
     s = synthetic_survey(smooth_map, sigma=1.0, headings_deg=(0, 120, 240), jitter=0.05, rng=2)
     sm = Smoothing(1e-2, 0.5, 0.5)
     fit = build_map(s, cell=0.25, loss="lsq", smoothing=sm, stderr=False, mask_radius=math.inf)
-    grid, _ = sv._make_grid(s, 0.25, None)
-    prob = sv._build_problem(grid, s, "cubic", True)
+    grid, _ = sv.operators.make_grid(s, 0.25, None)
+    prob = sv.operators.build_problem(grid, s, "cubic", True)
     a = prob.a
     lmat = prob.penalty_matrix(sm.as_tuple(), len(s))
     v = s.value - np.median(s.value)

@@ -26,7 +26,7 @@ from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from magopt.experiments.runner import SweepConfig, open_results, sweep, write_figures
+from magopt.experiments import SweepConfig, open_results, sweep, write_figures
 
 
 def _available(names: list[str]) -> list[str]:

@@ -177,7 +177,7 @@ def main() -> None:
             print(f"  {key:>12} {h:>3} {v['window_steps']:>6} {v['trace_a']:>8.4f} {v['trace_b']:>8.4f} "
                   f"{100 * v['rel_change']:>+7.1f}% {v['p_ttest']:>8.2g} {v['rmse_a']:>7.3f} {v['rmse_b']:>7.3f} "
                   f"{100 * v['reached_a']:>5.0f}/{100 * v['reached_b']:<5.0f}% {v['plan_ms']:>8.2f}")
-    plt = plot._plt()
+    plt = plot.pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2))
     width = 0.38
     xs = np.arange(len(hs))

@@ -1,8 +1,9 @@
-"""``magopt map build`` and ``magopt map compare``: argparse parsers and handlers.
+"""``magopt map info``, ``magopt map build`` and ``magopt map compare``: argparse parsers and handlers.
 
 :mod:`magopt.cli.app` adds these to its ``map`` sub-command group::
 
     map_sub = map_parser.add_subparsers(dest="map_command")
+    add_map_info_parser(map_sub)
     add_map_build_parser(map_sub)
     add_map_compare_parser(map_sub)
     ...
@@ -11,7 +12,8 @@
 
 Handlers print their diagnostics to stdout and return 0; bad input (a missing
 or malformed file, impossible options) gives exit code 2 and one line on
-stderr naming the problem, never a traceback.
+stderr naming the problem, never a traceback (``map info`` leaves that to
+:func:`magopt.cli.app.main`).
 
 Examples
 --------
@@ -34,7 +36,10 @@ from typing import Any
 
 from magopt.errors import MagoptError
 
-__all__ = ["add_map_build_parser", "add_map_compare_parser", "run_map_build", "run_map_compare"]
+__all__ = [
+    "add_map_build_parser", "add_map_compare_parser", "add_map_info_parser", "run_map_build", "run_map_compare",
+    "run_map_info",
+]
 
 EXIT_BAD_INPUT = 2
 
@@ -46,6 +51,62 @@ def _fail(message: str) -> int:
 
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def add_map_info_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``info`` sub-command to a ``map`` sub-command group.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The object returned by ``add_subparsers()`` of the ``map`` parser.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The new parser (its ``func`` is :func:`run_map_info`).
+    """
+    mi = subparsers.add_parser("info", help="describe a map file or built-in map")
+    mi.add_argument("path", help="map file (.nc, .csv, .npz) or built-in name")
+    mi.set_defaults(func=run_map_info)
+    return mi
+
+
+def run_map_info(args: argparse.Namespace) -> int:
+    """Print a map's grid, extent, anomaly and gradient statistics.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Flags of :func:`add_map_info_parser`.
+
+    Returns
+    -------
+    int
+        Exit status 0.
+    """
+    import numpy as np
+
+    from magopt.maps.builtin import resolve
+
+    m = resolve(args.path)
+    (x0, x1), (y0, y1) = m.bounds
+    ny, nx = m.shape
+    vals = m.values
+    pts = np.c_[np.meshgrid(m.x, m.y)[0].ravel(), np.meshgrid(m.x, m.y)[1].ravel()]
+    inside = m.contains(pts)
+    g = m.gradient(pts[inside])
+    gm = np.hypot(g[:, 0], g[:, 1])
+    dx, dy = m.spacing
+    print(f"map          {args.path}")
+    print(f"grid         {nx} x {ny} nodes, spacing {dx:g} x {dy:g} m")
+    print(f"extent       x = [{x0:g}, {x1:g}] m, y = [{y0:g}, {y1:g}] m")
+    print(f"anomaly      min {np.nanmin(vals):.1f}, max {np.nanmax(vals):.1f}, mean {np.nanmean(vals):.1f} {m.units}")
+    print(f"|gradient|   median {np.median(gm):.1f}, max {np.max(gm):.1f} {m.units}/m")
+    print(f"heading      {'yes' if m.has_heading_model else 'no'}")
+    print(f"valid nodes  {int(m.valid.sum())} of {nx * ny}")
+    print(f"smoothing    {m.smoothing:g} {m.units} RMS")
+    return 0
 
 
 def add_map_build_parser(subparsers: Any) -> argparse.ArgumentParser:

@@ -50,11 +50,12 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 from scipy.special import erf, ive
 
+from magopt import _validate
 from magopt.errors import InvalidInputError
 from magopt.estimation.belief import ParticleBelief
 from magopt.estimation.vehicle import wrap_angle
 
-__all__ = ["GridBelief", "as_cell", "diffuse", "discrete_gaussian"]
+__all__ = ["GridBelief", "as_cell", "diffuse", "discrete_gaussian", "shift_cells"]
 
 
 def as_cell(cell: float | Sequence[float] | ArrayLike, name: str = "cell") -> tuple[float, float]:
@@ -135,6 +136,35 @@ def discrete_gaussian(variance: float, tol: float = 1e-12) -> NDArray[np.float64
     lo = int(np.argmax(keep))
     k = k[lo : k.size - lo]
     return k / k.sum()
+
+
+def shift_cells(a: NDArray[np.float64], ry: int, rx: int) -> NDArray[np.float64]:
+    """Shift a ``(..., ny, nx)`` array by whole cells with zero fill (positive = towards higher index).
+
+    Parameters
+    ----------
+    a : ndarray, shape (..., ny, nx)
+        Masses on the cells.
+    ry, rx : int
+        Shift in cells along y (rows) and x (columns).
+
+    Returns
+    -------
+    ndarray, shape (..., ny, nx)
+        The shifted masses (``a`` itself when both shifts are 0); mass shifted past an edge is lost.
+    """
+    if ry == 0 and rx == 0:
+        return a
+    out = np.zeros_like(a)
+    ny, nx = a.shape[-2:]
+    if abs(ry) >= ny or abs(rx) >= nx:
+        return out
+    ys = slice(max(ry, 0), ny + min(ry, 0))
+    yd = slice(max(-ry, 0), ny + min(-ry, 0))
+    xs = slice(max(rx, 0), nx + min(rx, 0))
+    xd = slice(max(-rx, 0), nx + min(-rx, 0))
+    out[..., ys, xs] = a[..., yd, xd]
+    return out
 
 
 def diffuse(prob: NDArray[np.float64], var_x: float, var_y: float) -> NDArray[np.float64]:
@@ -380,12 +410,12 @@ class GridBelief:
         flat = iy[ok] * nx + ix[ok]
         if heading_bins is None or heading_bins == 1:
             if heading_bins is not None:
-                _as_count(heading_bins, "heading_bins")
+                _validate.integer("heading_bins", heading_bins, 1)
             p = np.bincount(flat, weights=wk, minlength=nx * ny).reshape(1, ny, nx)
             hv = float(wk @ (res * res)) / kept
             out = cls(p, (i0 * dx, j0 * dy), (dx, dy), heading=[mu_th], heading_var=hv)
         else:
-            k = _as_count(heading_bins, "heading_bins")
+            k = _validate.integer("heading_bins", heading_bins, 1)
             r = float(np.max(np.abs(res))) * (1.0 + 1e-9) + 1e-12
             b = np.clip(np.floor((res + r) / (2 * r) * k).astype(np.int64), 0, k - 1)
             p = np.bincount(b * (nx * ny) + flat, weights=wk, minlength=k * nx * ny).reshape(k, ny, nx)
@@ -541,12 +571,6 @@ class GridBelief:
         )
 
 
-def _as_count(v: object, name: str) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-        raise InvalidInputError(f"{name} must be an integer >= 1, got {v!r}")
-    return int(v)
-
-
 def _as_shape(shape: object) -> tuple[int, int]:
     pair: tuple[object, ...]
     try:
@@ -555,4 +579,4 @@ def _as_shape(shape: object) -> tuple[int, int]:
         pair = ()
     if len(pair) != 2:
         raise InvalidInputError(f"shape must be a pair (ny, nx) of cell counts, got {shape!r}")
-    return (_as_count(pair[0], "shape[0] (ny)"), _as_count(pair[1], "shape[1] (nx)"))
+    return (_validate.integer("shape[0] (ny)", pair[0], 1), _validate.integer("shape[1] (nx)", pair[1], 1))

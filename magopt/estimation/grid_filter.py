@@ -30,7 +30,8 @@ weighted by the Gaussian likelihood of the reading, ``N(z; h, s^2)`` with
 ``h`` the map at the cell (plus its heading model at the layer heading), in
 log space before normalising. By default ``s^2 = sigma^2 + g^T diag(dx^2,
 dy^2) g / 12`` (``g`` the map gradient): the likelihood of the reading taken
-anywhere in the cell, the map linearised over it (``cell_likelihood=False``
+anywhere in the cell, the map linearised over it
+(:func:`~magopt.estimation.likelihood.cell_reading_std`) (``cell_likelihood=False``
 gives the cell-centre likelihood ``s = sigma``).
 
 **The map is the support.** Cells whose position is outside the map (or in a
@@ -40,9 +41,10 @@ masked cell) have probability zero, after every motion update.
 map, or a reading is impossible everywhere) the filter does not crash and
 never returns NaN: it counts a *degenerate* event and re-spreads the belief
 as a Gaussian ``N(mu, k (C + diag(dx^2, dy^2, (2 deg)^2)))`` around the last
-good mean and covariance (``k = recovery_inflation``), the particle filter's
-rule; if that Gaussian puts no mass inside the map the valid cells of the
-window are filled uniformly (``uniform_fills``). After recovering in an update
+good mean and covariance (``k = recovery_inflation``), the recovery rule of
+:mod:`magopt.estimation.filtering` shared with the particle filter; if that
+Gaussian puts no mass inside the map the valid cells of the window are filled
+uniformly (``uniform_fills``). After recovering in an update
 the reading is applied once more and dropped if it is still impossible.
 Mass that diffuses past the window edge is lost and counted
 (``truncations``); the window follows the belief (it is re-centred by whole
@@ -66,111 +68,25 @@ Examples
 
 from __future__ import annotations
 
-import enum
 import math
-from dataclasses import asdict, dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 from scipy.special import erf
 
+from magopt import _validate
 from magopt.errors import InvalidInputError, MagoptError, OutsideMapError
-from magopt.estimation.grid_belief import GridBelief, as_cell, diffuse, discrete_gaussian
+from magopt.estimation.filtering import PAPER_P0, EventLog, FilterEvent, FilterEvents, recovery_covariance
+from magopt.estimation.grid_belief import GridBelief, as_cell, diffuse, discrete_gaussian, shift_cells
+from magopt.estimation.likelihood import cell_reading_std
 from magopt.estimation.vehicle import Unicycle, wrap_angle
 from magopt.maps.grid import MagneticMap
 from magopt.rng import RngLike, as_generator
 
-__all__ = ["GridFilter", "GridFilterEvent", "GridFilterEvents"]
+__all__ = ["GridFilter"]
 
-#: The paper's initial covariance diag(0.1^2, 0.1^2, (2 deg)^2) (m^2, m^2, rad^2).
-_PAPER_P0 = np.diag([0.1**2, 0.1**2, math.radians(2.0) ** 2])
-_THETA0 = math.radians(2.0)
 _MAX_WINDOW = 161
-
-
-class GridFilterEvent(enum.IntEnum):
-    """The most significant thing that happened to the grid filter in a step.
-
-    Ordered by significance: ``NONE < TRUNCATED < RECOVERED``.
-    """
-
-    NONE = 0
-    TRUNCATED = 1
-    RECOVERED = 2
-
-
-@dataclass(frozen=True)
-class GridFilterEvents:
-    """Counts of grid-filter events since the last initialisation.
-
-    Parameters
-    ----------
-    resampled : int
-        Always 0 (a grid filter does not resample; kept so tables line up
-        with the particle filter's events).
-    degenerate : int
-        Predict or update calls after which no probability mass was left.
-    recovered : int
-        Recoveries (re-spreading around the last good estimate).
-    uniform_fills : int
-        Recoveries that filled the window's valid cells uniformly.
-    dropped_readings : int
-        Readings that stayed impossible everywhere even after recovery.
-    truncations : int
-        Steps in which more than ``1e-9`` of the mass diffused out of the window.
-    """
-
-    resampled: int = 0
-    degenerate: int = 0
-    recovered: int = 0
-    uniform_fills: int = 0
-    dropped_readings: int = 0
-    truncations: int = 0
-
-    def as_dict(self) -> dict[str, int]:
-        """Return the counts as a plain dict.
-
-        Returns
-        -------
-        dict of str to int
-            Field name to count.
-        """
-        return {k: int(v) for k, v in asdict(self).items()}
-
-
-def _count(v: object, name: str) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-        raise InvalidInputError(f"{name} must be an integer >= 1, got {v!r}")
-    return int(v)
-
-
-def _real(v: object, name: str) -> float:
-    if isinstance(v, (bool, str, bytes)):
-        raise InvalidInputError(f"{name} must be a finite number, got {v!r}")
-    try:
-        f = float(v)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name} must be a finite number, got {v!r}") from None
-    if not math.isfinite(f):
-        raise InvalidInputError(f"{name} must be a finite number, got {v!r}")
-    return f
-
-
-def _shift(a: NDArray[np.float64], ry: int, rx: int) -> NDArray[np.float64]:
-    """Shift a (..., ny, nx) array by whole cells with zero fill (positive = towards higher index)."""
-    if ry == 0 and rx == 0:
-        return a
-    out = np.zeros_like(a)
-    ny, nx = a.shape[-2:]
-    if abs(ry) >= ny or abs(rx) >= nx:
-        return out
-    ys = slice(max(ry, 0), ny + min(ry, 0))
-    yd = slice(max(-ry, 0), ny + min(-ry, 0))
-    xs = slice(max(rx, 0), nx + min(rx, 0))
-    xd = slice(max(-rx, 0), nx + min(-rx, 0))
-    out[..., ys, xs] = a[..., yd, xd]
-    return out
 
 
 class GridFilter:
@@ -241,9 +157,7 @@ class GridFilter:
             raise InvalidInputError(f"map must be a MagneticMap, got {type(map).__name__}")
         if not isinstance(vehicle, Unicycle):
             raise InvalidInputError(f"vehicle must be a Unicycle, got {type(vehicle).__name__}")
-        s = _real(sigma, "sigma")
-        if not s > 0:
-            raise InvalidInputError(f"sigma must be a finite magnetometer noise > 0 nT, got {sigma!r}")
+        s = _validate.positive("sigma (the magnetometer noise in nT)", sigma)
         dx, dy = as_cell(max(map.spacing) if cell is None else cell)
         if shape is None:
             ex, ey = map.extent
@@ -255,19 +169,13 @@ class GridFilter:
             ny, nx = shape
         except (TypeError, ValueError):
             raise InvalidInputError(f"shape must be a pair (ny, nx) of cell counts, got {shape!r}") from None
-        ny, nx = _count(ny, "shape[0]"), _count(nx, "shape[1]")
-        if heading_bins is not None:
-            if _count(heading_bins, "heading_bins") < 2:
-                raise InvalidInputError("heading_bins must be None (one Gaussian heading) or an integer >= 2")
-        if not isinstance(use_heading, (bool, np.bool_)):
-            raise InvalidInputError(f"use_heading must be True or False, got {use_heading!r}")
-        if not isinstance(cell_likelihood, (bool, np.bool_)):
-            raise InvalidInputError(f"cell_likelihood must be True or False, got {cell_likelihood!r}")
-        k = _real(recovery_inflation, "recovery_inflation")
-        if k < 1.0:
-            raise InvalidInputError(f"recovery_inflation must be >= 1, got {recovery_inflation!r}")
-        fl = _real(mass_floor, "mass_floor")
-        if not 0.0 <= fl < 1e-3:
+        ny, nx = _validate.integer("shape[0]", ny, 1), _validate.integer("shape[1]", nx, 1)
+        heading_bins = _validate.integer("heading_bins (layers)", heading_bins, 2, allow_none=True)
+        use_heading = _validate.flag("use_heading", use_heading)
+        cell_likelihood = _validate.flag("cell_likelihood", cell_likelihood)
+        k = _validate.finite("recovery_inflation", recovery_inflation, low=1.0)
+        fl = _validate.finite("mass_floor", mass_floor, low=0.0)
+        if not fl < 1e-3:
             raise InvalidInputError(f"mass_floor must be in [0, 1e-3), got {mass_floor!r}")
         self._map = map
         self._vehicle = vehicle
@@ -275,10 +183,10 @@ class GridFilter:
         self._cell = (dx, dy)
         self._shape = (ny, nx)
         self._nh = 1 if heading_bins is None else int(heading_bins)
-        self._use_heading = bool(use_heading) and map.has_heading_model
+        self._use_heading = use_heading and map.has_heading_model
         self._inflation = k
         self._floor = fl
-        self._cell_likelihood = bool(cell_likelihood)
+        self._cell_likelihood = cell_likelihood
         self._rng = as_generator(rng)
         self._p: NDArray[np.float64] | None = None
         self._origin = np.zeros(2)
@@ -286,7 +194,7 @@ class GridFilter:
         self._theta = 0.0  # one layer: heading mean; layers: heading of layer 0
         self._pth = 0.0  # one layer: heading variance
         self._belief: GridBelief | None = None
-        self._reset_events()
+        self._log = EventLog()
 
     # ------------------------------------------------------------------ properties
     @property
@@ -325,20 +233,14 @@ class GridFilter:
         return self._p is not None
 
     @property
-    def events(self) -> GridFilterEvents:
-        """Event counts since the last initialisation."""
-        return GridFilterEvents(
-            degenerate=self._n_degenerate,
-            recovered=self._n_recovered,
-            uniform_fills=self._n_uniform,
-            dropped_readings=self._n_dropped,
-            truncations=self._n_trunc,
-        )
+    def events(self) -> FilterEvents:
+        """Event counts since the last initialisation (``resampled`` is always 0)."""
+        return self._log.events
 
     @property
-    def last_event(self) -> GridFilterEvent:
+    def last_event(self) -> FilterEvent:
         """Most significant event since the last :meth:`predict` (or initialisation)."""
-        return self._last
+        return self._log.last
 
     @property
     def belief(self) -> GridBelief:
@@ -387,18 +289,14 @@ class GridFilter:
         InvalidInputError
             Bad shapes, or no mass of the Gaussian lands inside the map.
         """
-        mu = np.asarray(pose, dtype=float).reshape(-1)
-        if mu.shape != (3,) or not np.all(np.isfinite(mu)):
-            raise InvalidInputError(f"pose must be a finite [x, y, theta] of shape (3,), got {pose!r}")
-        c = _PAPER_P0.copy() if cov is None else np.asarray(cov, dtype=float)
-        if c.shape != (3, 3) or not np.all(np.isfinite(c)) or np.any(np.diag(c) < 0):
-            raise InvalidInputError(f"cov must be a finite (3, 3) covariance with variances >= 0, got {cov!r}")
+        mu = _validate.pose("pose", pose)
+        c = PAPER_P0.copy() if cov is None else _validate.covariance("cov", cov, 3)
         if not bool(self._map.contains(mu[None, :2])[0]):
             (x0, x1), (y0, y1) = self._map.bounds
             raise OutsideMapError(
                 f"pose position {mu[:2].tolist()} is outside the map x=[{x0:g}, {x1:g}], y=[{y0:g}, {y1:g}] m"
             )
-        self._reset_events()
+        self._log.reset()
         if not self._spread(mu, 0.5 * (c + c.T)):
             raise InvalidInputError(
                 f"the initial Gaussian around {mu.tolist()} puts no mass inside the map within the window"
@@ -422,7 +320,7 @@ class GridFilter:
             raise InvalidInputError(
                 f"the window ({nx} x {ny} cells of {dx:g} x {dy:g} m) is smaller than the map; enlarge shape"
             )
-        self._reset_events()
+        self._log.reset()
         self._fill_uniform(np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0]), 0.0)
 
     # ------------------------------------------------------------------ the step
@@ -444,13 +342,12 @@ class GridFilter:
             Non-finite ``omega`` or a bad ``speed``.
         """
         p = self._require()
-        om = _real(omega, "omega")
-        v = self._vehicle.speed if speed is None else _real(speed, "speed")
-        if v < 0:
-            raise InvalidInputError(f"speed must be >= 0 m/s, got {speed!r}")
+        om = _validate.finite("omega", omega)
+        v = self._vehicle.speed if speed is None else _validate.nonneg("speed (m/s)", speed)
         veh = self._vehicle
         dt = veh.dt
-        self._last = GridFilterEvent.NONE
+        self._log.new_step()
+        prev = (p, self._origin, self._off, self._theta, self._pth)
         th = self._headings()
         self._off = self._off + v * dt * np.column_stack([np.cos(th), np.sin(th)])
         if self._nh == 1:
@@ -468,17 +365,33 @@ class GridFilter:
         p = self._recentre(p)
         after = float(p.sum())
         if before > 0 and (before - after) > 1e-9 * before:
-            self._n_trunc += 1
-            self._mark(GridFilterEvent.TRUNCATED)
+            self._log.count("truncations", FilterEvent.TRUNCATED)
         good = p
         p = p * self._inside_mask(p)
         if not float(p.sum()) > 0:
-            self._n_degenerate += 1
-            self._commit(good)
-            b = self.belief
-            self._recover(b.mean, b.cov)
+            self._log.count("degenerate")
+            if float(good.sum()) > 0:
+                self._commit(good)
+                mean, cov = self.belief.mean, self.belief.cov
+            else:  # all the mass left the window: the last belief moved by the motion model
+                mean, cov = self._moved(prev, om * dt, v * dt)
+            self._recover(mean, cov)
             return
         self._commit(p)
+
+    def _moved(
+        self, prev: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float, float], dth: float,
+        step: float,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Mean and covariance of the belief ``prev`` (mass, origin, offsets, heading, variance) after a step."""
+        now = (self._p, self._origin, self._off, self._theta, self._pth)
+        self._p, self._origin, self._off, self._theta, self._pth = prev
+        self._belief = None
+        b = self.belief
+        self._p, self._origin, self._off, self._theta, self._pth = now
+        self._belief = None
+        mu = b.mean + np.array([step * math.cos(b.mean[2]), step * math.sin(b.mean[2]), dth])
+        return mu, b.cov
 
     def update(self, z: float, heading: float | None = None) -> None:
         """Measurement update with one scalar reading.
@@ -499,18 +412,18 @@ class GridFilter:
             ``z`` or ``heading`` not finite.
         """
         self._require()
-        zf = _real(z, "z (the magnetometer reading in nT)")
-        hd = None if heading is None else _real(heading, "heading")
+        zf = _validate.finite("z (the magnetometer reading in nT)", z)
+        hd = _validate.finite("heading", heading, allow_none=True)
         new = self._weighted(zf, hd)
         if new is not None:
             self._commit(new)
             return
-        self._n_degenerate += 1
+        self._log.count("degenerate")
         b = self.belief
         self._recover(b.mean, b.cov)
         new = self._weighted(zf, hd)
         if new is None:
-            self._n_dropped += 1
+            self._log.count("dropped_readings")
         else:
             self._commit(new)
 
@@ -519,18 +432,6 @@ class GridFilter:
         if self._p is None:
             raise MagoptError("the grid filter has no belief yet; call initialize(pose) first")
         return self._p
-
-    def _reset_events(self) -> None:
-        self._n_degenerate = 0
-        self._n_recovered = 0
-        self._n_uniform = 0
-        self._n_dropped = 0
-        self._n_trunc = 0
-        self._last = GridFilterEvent.NONE
-
-    def _mark(self, event: GridFilterEvent) -> None:
-        if event > self._last:
-            self._last = event
 
     def _headings(self) -> NDArray[np.float64]:
         if self._nh == 1:
@@ -578,7 +479,7 @@ class GridFilter:
             return p
         out = p.copy()
         for k in np.flatnonzero(np.any(r != 0, axis=1)):
-            out[k] = _shift(p[k], int(r[k, 1]), int(r[k, 0]))
+            out[k] = shift_cells(p[k], int(r[k, 1]), int(r[k, 0]))
         self._off = self._off - r * np.asarray(self._cell)
         return out
 
@@ -599,7 +500,7 @@ class GridFilter:
         if abs(si) <= 1 and abs(sj) <= 1:
             return p
         self._origin = self._origin + np.array([si * self._cell[0], sj * self._cell[1]])
-        return _shift(p, -sj, -si)
+        return shift_cells(p, -sj, -si)
 
     def _weighted(self, z: float, heading: float | None) -> NDArray[np.float64] | None:
         p = self._require()
@@ -611,9 +512,7 @@ class GridFilter:
         h = self._map.value(xy, heading=th, outside="nan")
         sg = np.full(h.shape, self._sigma)
         if self._cell_likelihood:
-            g = self._map.gradient(xy, outside="nan")
-            var = (g[:, 0] ** 2 * self._cell[0] ** 2 + g[:, 1] ** 2 * self._cell[1] ** 2) / 12.0
-            sg = np.sqrt(self._sigma**2 + var)
+            sg = cell_reading_std(self._sigma, self._map.gradient(xy, outside="nan"), self._cell)
         r = (z - h) / sg
         ll = -0.5 * r * r - np.log(sg)
         ll[~np.isfinite(ll)] = -math.inf
@@ -684,15 +583,13 @@ class GridFilter:
         self._commit(p)
 
     def _recover(self, mean: NDArray[np.float64], cov: NDArray[np.float64]) -> None:
-        dx, dy = self._cell
-        c = self._inflation * (0.5 * (cov + cov.T) + np.diag([dx * dx, dy * dy, _THETA0 * _THETA0]))
-        self._n_recovered += 1
-        self._mark(GridFilterEvent.RECOVERED)
+        c = recovery_covariance(cov, self._cell, self._inflation)
+        self._log.count("recovered", FilterEvent.RECOVERED)
         centre = mean.copy()
         if not bool(self._map.contains(centre[None, :2])[0]):
             (x0, x1), (y0, y1) = self._map.bounds
             centre[0] = min(max(centre[0], x0), x1)
             centre[1] = min(max(centre[1], y0), y1)
         if not self._spread(centre, c):
-            self._n_uniform += 1
+            self._log.count("uniform_fills")
             self._fill_uniform(centre[:2], float(centre[2]))

@@ -16,12 +16,12 @@ Examples
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from magopt import _validate
 from magopt.errors import InvalidInputError
 from magopt.maps.grid import MagneticMap
 from magopt.rng import as_generator
@@ -58,14 +58,9 @@ class Magnetometer:
     def __post_init__(self) -> None:
         if not isinstance(self.map, MagneticMap):
             raise InvalidInputError(f"map must be a MagneticMap, got {type(self.map).__name__}")
-        if not (math.isfinite(float(self.sigma)) and self.sigma >= 0):
-            raise InvalidInputError(f"sigma must be finite and >= 0 nT, got {self.sigma!r}")
-        if isinstance(self.every, bool) or not isinstance(self.every, int) or self.every < 1:
-            raise InvalidInputError(f"every must be an integer >= 1 (steps), got {self.every!r}")
-        if self.fast_every is not None and (
-            isinstance(self.fast_every, bool) or not isinstance(self.fast_every, int) or not 1 <= self.fast_every
-        ):
-            raise InvalidInputError(f"fast_every must be None or an integer >= 1, got {self.fast_every!r}")
+        _validate.nonneg("sigma (nT)", self.sigma)
+        _validate.integer("every (steps)", self.every, 1)
+        _validate.integer("fast_every (steps)", self.fast_every, 1, allow_none=True)
 
     def due(self, step: int, high_information: bool = False) -> bool:
         """Whether a reading is taken at ``step``.

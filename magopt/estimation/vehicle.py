@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from magopt import _validate
 from magopt.errors import InvalidInputError
 
 if TYPE_CHECKING:
@@ -79,16 +80,6 @@ def as_poses(poses: ArrayLike, name: str = "poses") -> NDArray[np.float64]:
     return arr
 
 
-def _positive(name: str, value: float, allow_zero: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise InvalidInputError(f"{name} must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        allowed = ">= 0" if allow_zero else "> 0"
-        raise InvalidInputError(f"{name} must be finite and {allowed}, got {value!r}")
-    return v
-
-
 @dataclass(frozen=True)
 class Unicycle:
     """Constant-speed unicycle with yaw-rate input and Gaussian process noise.
@@ -117,10 +108,10 @@ class Unicycle:
     sigma_theta: float = math.radians(1.0)
 
     def __post_init__(self) -> None:
-        _positive("speed", self.speed)
-        _positive("dt", self.dt)
-        _positive("sigma_xy", self.sigma_xy, allow_zero=True)
-        _positive("sigma_theta", self.sigma_theta, allow_zero=True)
+        _validate.positive("speed (m/s)", self.speed)
+        _validate.positive("dt (s)", self.dt)
+        _validate.positive("sigma_xy (m)", self.sigma_xy, allow_zero=True)
+        _validate.positive("sigma_theta (rad)", self.sigma_theta, allow_zero=True)
 
     @property
     def step_length(self) -> float:
@@ -187,10 +178,18 @@ class Unicycle:
         single = om.ndim == 1
         om2 = om[None, :] if single else om
         b, h = om2.shape
+        p0 = as_poses(pose)[0]
         states = np.empty((b, h + 1, 3))
-        states[:, 0] = as_poses(pose)[0]
-        for k in range(h):
-            states[:, k + 1] = self.step(states[:, k], om2[:, k])
+        # the steps of :meth:`step` as running sums (accumulate adds left to right: the same numbers)
+        th = states[:, :, 2]
+        th[:, 0] = p0[2]
+        th[:, 1:] = om2 * self.dt
+        np.cumsum(th, axis=1, out=th)
+        for i, trig in ((0, np.cos), (1, np.sin)):
+            c = states[:, :, i]
+            c[:, 0] = p0[i]
+            c[:, 1:] = self.speed * trig(th[:, :-1]) * self.dt
+            np.cumsum(c, axis=1, out=c)
         return states[0] if single else states
 
     def casadi_step(self, pose: Any, omega: Any, speed: Any = None) -> casadi.MX | casadi.SX:

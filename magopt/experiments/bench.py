@@ -1,7 +1,7 @@
 """DP versus NLP benchmark: solve time per step, planned cost, IPOPT behaviour and closed loop.
 
 ``magopt bench [--quick] [--out DIR]`` (also ``python benchmarks/dp_vs_nlp.py``)
-runs, on the built-in ``gaussian`` and ``lab`` maps and for each horizon:
+calls :func:`run_bench`, which runs, on the built-in ``gaussian`` and ``lab`` maps and for each horizon:
 
 * **open loop** — every method plans from the same sequence of poses (the
   noise-free receding-horizon path of a 5-step DP from the map's standard
@@ -35,20 +35,16 @@ Targets, measured in the same run (PASS/FAIL printed):
 Outputs in ``--out``: ``dp_vs_nlp.md`` (tables and targets),
 ``dp_vs_nlp.csv`` (one row per map, horizon and method) and
 ``dp_vs_nlp_time.png`` (solve time against horizon, log scale, with the
-horizon where the NLP becomes cheaper than exhaustive DP marked).
+horizon where the NLP becomes cheaper than exhaustive DP marked), written by
+:mod:`magopt.experiments.bench_report`. Every mission is the built-in map's
+standard :class:`~magopt.sim.scenario.Scenario` with its map-scaled defaults.
 """
 
 from __future__ import annotations
 
-import argparse
-import csv
 import dataclasses
-import itertools
 import json
 import math
-import os
-import platform
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -60,9 +56,11 @@ from numpy.typing import NDArray
 
 from magopt import __version__
 from magopt.errors import InvalidInputError
+from magopt.experiments import bench_report as report
 from magopt.guidance.planners.base import Planner
+from magopt.sim.scenario import Scenario
 
-__all__ = ["METHODS", "BenchConfig", "BenchResult", "add_bench_parser", "main", "run_bench"]
+__all__ = ["METHODS", "BenchConfig", "BenchResult", "run_bench"]
 
 #: Methods of the benchmark, in table order.
 METHODS: tuple[str, ...] = (
@@ -193,35 +191,17 @@ class BenchResult:
 # ------------------------------------------------------------------------------- set-up
 
 
-@dataclass(frozen=True)
-class _Mission:
-    name: str
-    problem_args: dict[str, Any]
-    start: NDArray[np.float64]
-    p0: NDArray[np.float64]
-    steps: int
-
-
-def _mission(name: str, max_steps: int | None, step_factor: float = 1.5) -> _Mission:
-    import magopt as mo
-    from magopt.cli.app import default_mission
-
-    m = mo.maps.builtin(name)
-    start, goal = default_mission(m, name)
-    scale = max(m.spacing) / 0.25
-    speed = 0.05 * scale
-    veh = mo.Unicycle(speed=speed, dt=1.0, sigma_xy=0.2 * speed, sigma_theta=math.radians(1.0))
-    steps = int(step_factor * math.ceil(float(np.hypot(*(goal - start[:2]))) / veh.step_length)) + 10
+def _mission(name: str, max_steps: int | None, step_factor: float = 1.5) -> Scenario:
+    """Return the map's standard mission with the map-scaled defaults, ``step_factor`` times the straight-line steps."""
+    sc = Scenario.from_map(name)
+    steps = sc.step_budget(step_factor)
     if max_steps is not None:
         steps = min(steps, max_steps)
-    p0 = np.diag([(0.1 * scale) ** 2, (0.1 * scale) ** 2, math.radians(2.0) ** 2])
-    return _Mission(name, {"map": m, "vehicle": veh, "goal": goal}, start, p0, steps)
+    return replace(sc, steps=steps)
 
 
-def _problem(mission: _Mission, horizon: int) -> Any:
-    import magopt as mo
-
-    return mo.GuidanceProblem(horizon=horizon, **mission.problem_args)
+def _problem(mission: Scenario, horizon: int) -> Any:
+    return replace(mission, horizon=horizon).problem()
 
 
 def _tractable(method: str, horizon: int, cfg: BenchConfig, closed: bool) -> bool:
@@ -258,13 +238,13 @@ def _planner(method: str, problem: Any) -> Planner:
     raise InvalidInputError(f"unknown method {method!r}")
 
 
-def _reference_poses(mission: _Mission, n: int) -> NDArray[np.float64]:
+def _reference_poses(mission: Scenario, n: int) -> NDArray[np.float64]:
     """Noise-free receding-horizon path of a 5-step DP from the mission's start (n poses)."""
     from magopt.guidance.planners.dp import DPPlanner
 
     prob = _problem(mission, 5)
     dp = DPPlanner(prob)
-    poses = [mission.start.copy()]
+    poses = [mission.start_pose]
     while len(poses) < n:
         plan = dp.plan(poses[-1])
         poses.append(prob.vehicle.step(poses[-1], plan.first)[0])
@@ -321,14 +301,14 @@ class _RunRecord:
         return len(self.plan_time)
 
 
-def _closed_loop(planner: Planner, problem: Any, mission: _Mission, seeds: int, particles: int) -> list[_RunRecord]:
+def _closed_loop(planner: Planner, problem: Any, mission: Scenario, seeds: int, particles: int) -> list[_RunRecord]:
     from magopt.estimation.particle_filter import ParticleFilter
     from magopt.sim.closed_loop import simulate
 
     out = []
     for seed in range(seeds):
         pf = ParticleFilter(problem.map, problem.vehicle, n=particles, sigma=problem.sigma)
-        run = simulate(problem, planner, pf, start=mission.start, steps=mission.steps, rng=seed, p0=mission.p0)
+        run = simulate(problem, planner, pf, start=mission.start_pose, steps=mission.max_steps, rng=seed, p0=mission.p0)
         summ = run.summary()
         out.append(_RunRecord(
             run.cov_trace.tolist(), run.error.tolist(), run.plan_time.tolist(), list(run.status), bool(run.reached),
@@ -363,7 +343,7 @@ def _closed_columns(runs: Sequence[_RunRecord], window: int) -> dict[str, Any]:
 # ------------------------------------------------------------------------------- target 1
 
 
-def _handwritten_ratio(mission: _Mission, horizon: int, steps: int) -> dict[str, float]:
+def _handwritten_ratio(mission: Scenario, horizon: int, steps: int) -> dict[str, float]:
     """Planner time per step vs a bare ``nlpsol`` solve of the same NLP along the same poses."""
     import casadi as ca
 
@@ -375,7 +355,7 @@ def _handwritten_ratio(mission: _Mission, horizon: int, steps: int) -> dict[str,
     veh = prob.vehicle
     warm = ca.nlpsol("hand_warm", "ipopt", pl.nlp, pl.ipopt.casadi_options(warm=True))
     cold = ca.nlpsol("hand_cold", "ipopt", pl.nlp, pl.ipopt.casadi_options(warm=False))
-    pose = mission.start.copy()
+    pose = mission.start_pose
     t_plan, t_hand, it_plan, it_hand = [], [], [], []
     prev: dict[str, NDArray[np.float64]] | None = None
     for k in range(steps):
@@ -412,202 +392,6 @@ def _handwritten_ratio(mission: _Mission, horizon: int, steps: int) -> dict[str,
     mh = float(np.median(t_hand))
     return {"planner_ms": 1e3 * mp, "hand_ms": 1e3 * mh, "ratio": mp / mh,
             "planner_iters": float(np.median(it_plan)), "hand_iters": float(np.median(it_hand))}
-
-
-# ------------------------------------------------------------------------------- analysis
-
-
-def _crossover(rows: Sequence[dict[str, Any]], map_name: str) -> float:
-    """Horizon where nlp-shift's median time falls below dp-full's (log-linear interpolation)."""
-    def series(method: str) -> dict[int, float]:
-        return {r["horizon"]: r["open_median_ms"] for r in rows
-                if r["map"] == map_name and r["method"] == method and math.isfinite(r.get("open_median_ms", math.nan))}
-
-    dp, nlp = series("dp-full"), series("nlp-shift")
-    hs = sorted(set(dp) & set(nlp))
-    for a, b in itertools.pairwise(hs):
-        da = math.log(dp[a]) - math.log(nlp[a])
-        db = math.log(dp[b]) - math.log(nlp[b])
-        if da < 0 <= db:
-            return a + (b - a) * (-da) / (db - da)
-    if hs and math.log(dp[hs[0]]) >= math.log(nlp[hs[0]]):
-        return float(hs[0])
-    return math.nan
-
-
-def _targets(
-    rows: Sequence[dict[str, Any]], hand: dict[str, float] | None, cfg: BenchConfig
-) -> list[tuple[str, bool, str]]:
-    from magopt.experiments.stats import paired_test
-
-    out: list[tuple[str, bool, str]] = []
-    if hand is not None:
-        ok = hand["ratio"] <= 1.5
-        out.append((
-            "warm NLP (h=10) within 1.5x of a hand-written nlpsol solve", ok,
-            f"planner {hand['planner_ms']:.2f} ms vs nlpsol {hand['hand_ms']:.2f} ms per step "
-            f"(ratio {hand['ratio']:.2f}; iterations {hand['planner_iters']:.0f} vs {hand['hand_iters']:.0f})",
-        ))
-    parts, oks = [], []
-    for m in cfg.maps:
-        n20 = [r for r in rows if r["map"] == m and r["method"] == "nlp-shift" and r["horizon"] == 20]
-        d8 = [r for r in rows if r["map"] == m and r["method"] == "dp-full" and r["horizon"] == 8]
-        if n20 and d8 and math.isfinite(n20[0]["open_median_ms"]) and math.isfinite(d8[0]["open_median_ms"]):
-            a, b = n20[0]["open_median_ms"], d8[0]["open_median_ms"]
-            oks.append(a < b)
-            parts.append(f"{m}: {a:.1f} ms vs {b:.1f} ms ({b / a:.1f}x)")
-    if parts:
-        out.append(("NLP at h=20 cheaper per step than exhaustive DP at h=8", all(oks), "; ".join(parts)))
-    parts, oks = [], []
-    for m in cfg.maps:
-        for h in cfg.closed_loop_horizons:
-            dp = [r for r in rows if r["map"] == m and r["horizon"] == h and r["method"] in ("dp-full", "dp-pruned")
-                  and "_traces" in r]
-            nl = [r for r in rows if r["map"] == m and r["horizon"] == h and r["method"] == "nlp-dp" and "_traces" in r]
-            if not dp or not nl or len(nl[0]["_traces"]) < 2:
-                continue
-            t = paired_test(nl[0]["_traces"], dp[0]["_traces"])
-            # one-sided p of "NLP worse" from the two-sided paired t-test
-            p_worse = t.t_pvalue / 2 if t.mean_difference > 0 else 1 - t.t_pvalue / 2
-            ok = t.mean_difference <= 0 or p_worse >= 0.05
-            oks.append(ok)
-            parts.append(f"{m} h={h}: {nl[0]['mean_cov_trace']:.4g} vs {dp[0]['mean_cov_trace']:.4g} m^2 "
-                         f"(diff {t.mean_difference:+.2g}, p(worse)={p_worse:.2f}, n={t.n})")
-    if parts:
-        out.append(("DP-seeded NLP closed-loop mean tr(P) no worse than DP", all(oks), "; ".join(parts)))
-    return out
-
-
-# ------------------------------------------------------------------------------- outputs
-
-
-_OPEN_COLS = (
-    ("open_median_ms", "median [ms]", "{:.2f}"), ("open_p95_ms", "p95 [ms]", "{:.2f}"),
-    ("planned_cost", "planned cost", "{:.3f}"), ("iterations", "IPOPT iters", "{:.1f}"),
-    ("open_failure_rate", "fail rate", "{:.0%}"),
-)
-_CLOSED_COLS = (
-    ("seeds", "seeds", "{:d}"), ("mean_cov_trace", "mean tr(P) [m^2]", "{:.4g}"),
-    ("cov_trace_ci", "+-95%", "{:.2g}"), ("rmse", "RMSE [m]", "{:.3f}"), ("reached", "reached", "{:.0%}"),
-    ("path_length", "path [m]", "{:.2f}"), ("control_effort", "effort [rad]", "{:.1f}"),
-    ("closed_failure_rate", "fail rate", "{:.1%}"), ("closed_median_ms", "median [ms]", "{:.2f}"),
-    ("closed_p95_ms", "p95 [ms]", "{:.2f}"),
-)
-
-
-def _cell(fmt: str, v: Any) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "-"
-    return fmt.format(int(v) if fmt == "{:d}" else v)
-
-
-def _markdown_table(rows: Sequence[dict[str, Any]], cols: Sequence[tuple[str, str, str]], need: str) -> list[str]:
-    head = ["map", "h", "method"] + [c[1] for c in cols]
-    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
-    for r in rows:
-        if not math.isfinite(float(r.get(need, math.nan))):
-            continue
-        lines.append("| " + " | ".join([r["map"], str(r["horizon"]), r["method"]]
-                                        + [_cell(f, r.get(k)) for k, _, f in cols]) + " |")
-    return lines
-
-
-def _write_outputs(
-    rows: Sequence[dict[str, Any]], targets: Sequence[tuple[str, bool, str]], crossover: dict[str, float],
-    hand: dict[str, float] | None, cfg: BenchConfig, out: Path, seconds: float, figure: Path | None,
-) -> list[Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    keys = ["map", "horizon", "method"] + [k for k, _, _ in _OPEN_COLS] + [k for k, _, _ in _CLOSED_COLS]
-    csv_path = out / "dp_vs_nlp.csv"
-    with csv_path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(keys)
-        for r in rows:
-            w.writerow([r.get(k, "") if not (isinstance(r.get(k), float) and math.isnan(r[k])) else "" for k in keys])
-    lines = [
-        "# DP vs NLP benchmark",
-        "",
-        f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}; "
-        f"load average at the end {os.getloadavg()[0]:.1f}; wall time {seconds:.0f} s.",
-        f"Config: maps {', '.join(cfg.maps)}; horizons {list(cfg.horizons)}; {cfg.open_loop_states} open-loop poses; "
-        f"closed loop at horizons {list(cfg.closed_loop_horizons)} over {cfg.seeds} paired seeds, "
-        f"{cfg.particles} particles.",
-        "",
-        "## Open loop (same poses for every method)",
-        "",
-        *_markdown_table(rows, _OPEN_COLS, "open_median_ms"),
-        "",
-        "Planned cost: the problem's horizon cost of each plan from the same pose, mean over the poses (lower is "
-        "better). Fail rate: plans whose status is not a success (fallback, infeasible).",
-        "",
-    ]
-    if cfg.seeds > 0:
-        lines += [
-            "## Closed loop (particle filter, paired seeds)",
-            "",
-            *_markdown_table(rows, _CLOSED_COLS, "mean_cov_trace"),
-            "",
-            "mean tr(P) and RMSE over the common window of each map (the steps every run on it has); path length, "
-            "control effort (sum |omega| dt) and goal reached over the whole run.",
-            "",
-        ]
-    lines += ["## Crossover", ""]
-    for m, h in crossover.items():
-        txt = f"NLP (shift) cheaper per step than exhaustive DP from horizon ~{h:.1f}" if math.isfinite(h) else (
-            "no crossover in the measured horizons")
-        lines.append(f"- {m}: {txt}")
-    if figure is not None:
-        lines += ["", f"![solve time vs horizon]({figure.name})"]
-    lines += ["", "## Targets", ""]
-    for name, ok, detail in targets:
-        lines.append(f"- **{'PASS' if ok else 'FAIL'}** {name}: {detail}")
-    md = out / "dp_vs_nlp.md"
-    md.write_text("\n".join(lines) + "\n")
-    return [md, csv_path]
-
-
-_STYLE = {
-    "dp-full": ("tab:red", "o", "-"), "dp-pruned": ("tab:orange", "s", "-"), "nlp-shift": ("tab:blue", "o", "--"),
-    "nlp-dp": ("tab:purple", "^", "--"), "nlp-multistart": ("tab:green", "v", "--"),
-    "nlp-shift-mx": ("tab:gray", "x", ":"), "nlp-shift-lbfgs": ("tab:brown", "+", ":"),
-}
-
-
-def _figure(rows: Sequence[dict[str, Any]], cfg: BenchConfig, crossover: dict[str, float], path: Path) -> Path:
-    import matplotlib
-
-    if not os.environ.get("MPLBACKEND"):
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(cfg.maps), figsize=(5.2 * len(cfg.maps), 4.2), sharey=True, squeeze=False)
-    for ax, m in zip(axes[0], cfg.maps, strict=True):
-        for method in cfg.methods:
-            pts = sorted((r["horizon"], r["open_median_ms"], r["open_p95_ms"]) for r in rows
-                         if r["map"] == m and r["method"] == method
-                         and math.isfinite(r.get("open_median_ms", math.nan)))
-            if not pts:
-                continue
-            h, med, p95 = (np.array(v) for v in zip(*pts, strict=True))
-            color, marker, ls = _STYLE[method]
-            ax.errorbar(h, med, yerr=[np.zeros_like(med), np.maximum(p95 - med, 0)], color=color, marker=marker,
-                        ls=ls, capsize=2, label=method)
-        xh = crossover.get(m, math.nan)
-        if math.isfinite(xh):
-            ax.axvline(xh, color="k", lw=0.8, ls="-.")
-            ax.annotate(f"NLP < exhaustive DP\nfrom h ~ {xh:.1f}", (xh, 0.95), xycoords=("data", "axes fraction"),
-                        xytext=(4, -4), textcoords="offset points", va="top", fontsize=8)
-        ax.set_yscale("log")
-        ax.set_xlabel("horizon H [steps]")
-        ax.set_title(f"{m} map")
-        ax.grid(True, which="both", alpha=0.3)
-    axes[0][0].set_ylabel("solve time per step [ms] (median, bar to p95)")
-    axes[0][-1].legend(fontsize=8, loc="lower right")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
 
 
 # ------------------------------------------------------------------------------- driver
@@ -697,7 +481,7 @@ def run_bench(
             hand = cached(name, {"steps": cfg.target_steps},
                           lambda m=m, h=h: _handwritten_ratio(missions[m], h, cfg.target_steps))
         else:
-            fp = {"seeds": cfg.seeds, "particles": cfg.particles, "steps": missions[m].steps}
+            fp = {"seeds": cfg.seeds, "particles": cfg.particles, "steps": missions[m].max_steps}
             recs = cached(name, fp, lambda m=m, h=h, method=method: [
                 dataclasses.asdict(r) for r in _closed_loop(*get_planner(m, h, method), missions[m], cfg.seeds,
                                                             cfg.particles)])
@@ -715,78 +499,11 @@ def run_bench(
     order = {name: i for i, name in enumerate(METHODS)}
     ordered = sorted(rows.values(), key=lambda r: (cfg.maps.index(r["map"]), r["horizon"], order[r["method"]]))
     for r in ordered:
-        for k, _, _ in _OPEN_COLS + _CLOSED_COLS:
+        for k, _, _ in report.OPEN_COLUMNS + report.CLOSED_COLUMNS:
             r.setdefault(k, math.nan)
-    crossover = {m: _crossover(ordered, m) for m in cfg.maps}
-    targets = _targets(ordered, hand, cfg)
-    fig = _figure(ordered, cfg, crossover, out / "dp_vs_nlp_time.png")
-    files = _write_outputs(ordered, targets, crossover, hand, cfg, out, time.perf_counter() - t_start, fig)
+    crossover = {m: report.crossover(ordered, m) for m in cfg.maps}
+    targets = report.targets(ordered, hand, cfg)
+    fig = report.figure(ordered, cfg, crossover, out / "dp_vs_nlp_time.png")
+    files = report.write_outputs(ordered, targets, crossover, hand, cfg, out, time.perf_counter() - t_start, fig)
     clean = tuple({k: v for k, v in r.items() if not k.startswith("_")} for r in ordered)
     return BenchResult(clean, tuple(targets), crossover, (*files, fig))
-
-
-def _print_summary(res: BenchResult) -> None:
-    md = [f for f in res.files if f.suffix == ".md"]
-    if md:
-        print(md[0].read_text())
-    for name, ok, detail in res.targets:
-        print(f"{'PASS' if ok else 'FAIL'}  {name}: {detail}")
-    print("wrote " + ", ".join(str(f) for f in res.files))
-
-
-def _cmd_bench(args: argparse.Namespace) -> int:
-    cfg = BenchConfig.quick() if args.quick else BenchConfig()
-    if args.seeds is not None:
-        cfg = replace(cfg, seeds=int(args.seeds))
-    res = run_bench(cfg, out=args.out, progress=True, resume=bool(args.resume))
-    _print_summary(res)
-    return 0
-
-
-def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Add the ``magopt bench`` subcommand.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The ``magopt`` subcommand registry.
-
-    Returns
-    -------
-    argparse.ArgumentParser
-        The new parser (its ``func`` runs the benchmark and returns the exit status).
-    """
-    p = subparsers.add_parser(
-        "bench", help="DP vs NLP benchmark: solve time per step, planned cost, closed loop (table + figure)",
-        description="Benchmark DPPlanner (full, pruned) against NLPPlanner (shift, dp-seeded, multistart) on the "
-                    "gaussian and lab maps for horizons 3..20; writes dp_vs_nlp.md/.csv/_time.png and prints "
-                    "PASS/FAIL per target.",
-    )
-    p.add_argument("--quick", action="store_true", help="the one-minute version (fewer horizons, poses and seeds)")
-    p.add_argument("--out", default="magopt-bench", help="output folder (default magopt-bench)")
-    p.add_argument("--seeds", type=int, default=None, help="closed-loop seeds (default 20; quick 3; 0 skips)")
-    p.add_argument("--resume", action="store_true",
-                   help="reuse the jobs an interrupted run with the same settings finished (OUT/cache/)")
-    p.set_defaults(func=_cmd_bench)
-    return p
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the benchmark from the command line (``python benchmarks/dp_vs_nlp.py [--quick]``).
-
-    Parameters
-    ----------
-    argv : sequence of str, optional
-        Arguments (default ``sys.argv[1:]``).
-
-    Returns
-    -------
-    int
-        Exit status (0).
-    """
-    ap = argparse.ArgumentParser(prog="dp_vs_nlp", description="DP vs NLP benchmark")
-    sub = ap.add_subparsers(dest="command")
-    add_bench_parser(sub)
-    args = ap.parse_args(["bench", *(sys.argv[1:] if argv is None else argv)])
-    return int(args.func(args))
-

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -39,11 +40,10 @@ def run_demo(out: Path, seeds: int = 3, quick: bool = False) -> int:
     int
         Exit status 0.
     """
-    import magopt as mo
     from magopt import plot
-    from magopt.cli.app import _print_table, default_mission
     from magopt.errors import InvalidInputError
-    from magopt.guidance.planners import build_planner
+    from magopt.experiments.tables import run_table
+    from magopt.sim.scenario import Scenario
 
     if seeds < 1:
         raise InvalidInputError(f"--seeds must be >= 1, got {seeds}")
@@ -51,11 +51,10 @@ def run_demo(out: Path, seeds: int = 3, quick: bool = False) -> int:
     out.mkdir(parents=True, exist_ok=True)
     n_particles = 300 if quick else 1000
     n_seeds = 1 if quick else int(seeds)
-    m = mo.maps.builtin("lab")
-    start, goal = default_mission(m, "lab")
-    veh = mo.Unicycle(speed=0.05, dt=1.0, sigma_xy=0.01, sigma_theta=math.radians(1.0))
-    p0 = np.diag([0.1**2, 0.1**2, math.radians(2.0) ** 2])
-    steps = 250
+    # the paper's lab mission: 5 cm steps with 1 cm position noise, P0 = diag(0.1², 0.1², (2°)²), 250 steps at most
+    base = Scenario.from_map("lab", speed=0.05, sigma_xy=0.01, p0_std=(0.1, 0.1, math.radians(2.0)),
+                             particles=n_particles, steps=250, w_goal=1.0, w_obs=1.5, horizon=5, sigma=100.0)
+    m = base.map
     names = list(DEMO_PLANNERS)
     print(
         f"magopt demo: lab map {m.shape[1]}x{m.shape[0]} nodes, planners {', '.join(names)}, "
@@ -66,13 +65,11 @@ def run_demo(out: Path, seeds: int = 3, quick: bool = False) -> int:
     runs: dict[str, list[Any]] = {}
     with tqdm(total=len(names) * n_seeds, desc="demo runs") as bar:
         for name in names:
-            w_obs = 0.0 if name == "goal" else 1.5
-            prob = mo.GuidanceProblem(m, veh, goal=goal, w_goal=1.0, w_obs=w_obs, horizon=5, sigma=100.0)
-            planner = build_planner(name, prob)
+            sc = replace(base, w_obs=0.0) if name == "goal" else base
+            planner = sc.planner(name)
             runs[name] = []
             for s in range(n_seeds):
-                pf = mo.ParticleFilter(m, veh, n=n_particles, sigma=100.0)
-                runs[name].append(mo.simulate(prob, planner, pf, start=start, steps=steps, rng=1000 + s, p0=p0))
+                runs[name].append(sc.run(planner, rng=1000 + s))
                 bar.update(1)
     # time averages over the first steps every run has, so a longer run does not look better
     window = min(r.steps for rs in runs.values() for r in rs)
@@ -88,7 +85,7 @@ def run_demo(out: Path, seeds: int = 3, quick: bool = False) -> int:
         mean["planner_failures"] = int(sum(sm["planner_failures"] for sm in summaries))
         rows.append((name, mean))
     print(f"means over {n_seeds} seed(s); time series averaged over the first {window} steps of every run")
-    _print_table(rows)
+    print("\n".join(run_table(rows)))
     with (out / "summary.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         keys = list(rows[0][1])

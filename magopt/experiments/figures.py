@@ -18,7 +18,7 @@ Per map of the results:
   against the first planner at each ratio, and against the first ratio for
   each planner), when every cell has at least two runs.
 
-This module is private; :mod:`magopt.experiments.runner` and ``examples/paper/figures.py`` call it.
+Called by ``magopt figures`` and ``examples/paper/figures.py``.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from magopt.errors import ExperimentError, InvalidInputError, MagoptError
+from magopt.experiments.tables import write_csv
 
 if TYPE_CHECKING:
     import xarray
@@ -41,16 +42,6 @@ if TYPE_CHECKING:
     from magopt.sim.closed_loop import Run
 
 __all__ = ["grouped_bars", "write_figures"]
-
-
-def _pyplot() -> Any:
-    import matplotlib
-
-    if not os.environ.get("DISPLAY") and not os.environ.get("MPLBACKEND"):
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _slug(text: str) -> str:
@@ -89,9 +80,9 @@ def grouped_bars(
     matplotlib.figure.Figure
         The figure.
     """
-    from magopt.plot import save
+    from magopt.plot import pyplot, save
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     n = max(1, len(series))
     width = 0.8 / n
@@ -110,14 +101,23 @@ def grouped_bars(
     return save(fig, path) if path is not None else fig
 
 
-def write_figures(ds: xarray.Dataset, out: Path, fmt: str = "png") -> list[Path]:
-    """Write the figure set and tables of sweep results into a folder.
+def write_figures(ds: xarray.Dataset, out: str | os.PathLike[str], fmt: str = "png") -> list[Path]:
+    """Write the figure set and summary tables of sweep results (what ``magopt figures`` does).
+
+    Per map: paths over the map per planner (ratios compared) and per ratio
+    (planners compared), covariance trace and entropy over time per planner
+    (mean over runs with the 2.5-97.5 % band), ratio bars of the time-averaged
+    covariance trace and of the entropy reduction over the common window (95 %
+    t-intervals); and ``summary.csv`` (one row per run) and ``paired.csv``
+    (paired tests against the first planner and the first ratio) when there are
+    at least two runs. Headless (Agg backend without a display).
 
     Parameters
     ----------
     ds : xarray.Dataset
-        Results of :func:`magopt.experiments.runner.sweep`.
-    out : Path
+        Results of :func:`magopt.experiments.runner.sweep` (or
+        :func:`magopt.experiments.results.open_results`).
+    out : str or PathLike
         Output folder (created).
     fmt : str
         Image format: ``png``, ``pdf`` or ``svg``.
@@ -128,7 +128,7 @@ def write_figures(ds: xarray.Dataset, out: Path, fmt: str = "png") -> list[Path]
         Files written.
     """
     from magopt import maps, plot
-    from magopt.experiments.runner import _write_csv, runs_from_dataset
+    from magopt.experiments.results import runs_from_dataset
     from magopt.experiments.stats import interval, paired_differences, summary_table, windowed_summary
 
     if fmt not in ("png", "pdf", "svg"):
@@ -138,7 +138,7 @@ def write_figures(ds: xarray.Dataset, out: Path, fmt: str = "png") -> list[Path]
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ExperimentError(f"cannot create the figures folder {out}: {exc.strerror or exc}") from exc
-    _pyplot()
+    plot.pyplot()
     written: list[Path] = []
     planners = [str(p) for p in ds["planner"].values]
     ratios = [float(r) for r in ds["ratio"].values]
@@ -193,13 +193,13 @@ def write_figures(ds: xarray.Dataset, out: Path, fmt: str = "png") -> list[Path]
             written.append(path)
     table = summary_table(ds, as_frame=False) if len(ds["map"]) == 1 else _concat_tables(ds)
     path = out / "summary.csv"
-    _write_csv(table, path)
+    write_csv(table, path)
     written.append(path)
     if n_runs >= 2:
         rows = _paired_rows(ds, planners, ratios, paired_differences, windowed_summary)
         if rows:
             path = out / "paired.csv"
-            _write_csv(rows, path)
+            write_csv(rows, path)
             written.append(path)
     return written
 

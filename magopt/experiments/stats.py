@@ -424,7 +424,7 @@ def summary_table(ds: xarray.Dataset, window: int | None = None, as_frame: bool 
         sweep (``reached`` as bool, ``termination`` as text), and
         ``window_mean_cov_trace``, ``window_rmse``, ``window_entropy_reduction``, ``window``.
     """
-    from magopt.experiments.store import TERMINATIONS
+    from magopt.experiments.records import TERMINATIONS
 
     dims = ("map", "planner", "ratio", "run")
     for d in dims:

@@ -27,19 +27,8 @@ degree 1), so they are not offered.
 
 Metrics
 -------
-All metrics are *costs* (smaller is better). With ``O_G = [[a, b], [b, d]]``,
-``det = a d - b^2``, a regularisation ``eps`` (nT/m)^4 and ``delta2 = sqrt(eps)``
-(nT/m)^2:
-
-* ``"inv_det"`` — the paper's ``1 / (det + eps)``;
-* ``"neg_logdet"`` — ``-log(det + eps)`` (D-optimal; the default, see below);
-* ``"trace_inv"`` — ``trace((O_G + delta2 I)^-1)`` (A-optimal);
-* ``"min_eig"`` — ``-log(lambda_min(O_G) + delta2)`` (E-optimal), with the
-  square root in ``lambda_min`` smoothed by ``(1e-6 delta2)^2`` so it is
-  differentiable at isotropic points;
-* ``"fisher"`` — accumulated over the horizon: the Cramér-Rao bound of the
-  position after the horizon's readings, ``trace(F^-1)`` in m^2 with
-  ``F = I / prior_std^2 + sum_j grad h_j grad h_j^T / sigma^2``.
+The metrics of the Grammian and their regularisation are in :mod:`magopt.guidance.metrics`
+(one formula with a numpy, a CasADi and a compiled face); this module re-exports them.
 
 The regularisation ``eps`` (:func:`regularization`) is ``1e-3`` times the
 median Grammian determinant over the map (with a tiny noise-based floor when
@@ -70,13 +59,24 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from magopt.errors import InvalidInputError
 from magopt.estimation.vehicle import as_poses
+from magopt.guidance.metrics import (
+    GRAMMIAN_METRICS,
+    METRICS,
+    MIN_EIG_SMOOTH,
+    casadi_metric,
+    check_metric,
+    fisher_metric,
+    metric_id,
+    metric_value,
+    regularization,
+)
 from magopt.maps.grid import MagneticMap
 
 if TYPE_CHECKING:
@@ -86,6 +86,7 @@ __all__ = [
     "GRAMMIAN_METRICS",
     "LIE_ORDERS",
     "METRICS",
+    "MIN_EIG_SMOOTH",
     "InfoStatistics",
     "casadi_field",
     "casadi_grammian_function",
@@ -105,109 +106,14 @@ __all__ = [
     "rows_from_derivatives",
 ]
 
-#: Names of the information metrics (see the module notes).
-METRICS: tuple[str, ...] = ("inv_det", "neg_logdet", "trace_inv", "min_eig", "fisher")
-#: Metrics of the per-pose observability Grammian (stage-additive over a horizon).
-GRAMMIAN_METRICS: tuple[str, ...] = ("inv_det", "neg_logdet", "trace_inv", "min_eig")
 #: Supported numbers of Lie-derivative rows.
 LIE_ORDERS: tuple[int, ...] = (1, 2)
-
-_MIN_EIG_SMOOTH = 1e-6
-
-
-def check_metric(name: str) -> str:
-    """Validate a metric name.
-
-    Parameters
-    ----------
-    name : str
-        Candidate name.
-
-    Returns
-    -------
-    str
-        The name.
-
-    Raises
-    ------
-    InvalidInputError
-        If the name is not one of :data:`METRICS`; the message lists them.
-    """
-    if not isinstance(name, str) or name not in METRICS:
-        raise InvalidInputError(f"unknown metric {name!r}; allowed: {', '.join(METRICS)}")
-    return name
-
-
-def metric_id(name: str) -> int:
-    """Index of a Grammian metric in :data:`GRAMMIAN_METRICS` (used by compiled kernels).
-
-    Parameters
-    ----------
-    name : str
-        One of :data:`GRAMMIAN_METRICS`.
-
-    Returns
-    -------
-    int
-        Its index.
-    """
-    check_metric(name)
-    if name not in GRAMMIAN_METRICS:
-        raise InvalidInputError(f"metric {name!r} is not a per-pose Grammian metric; those are {GRAMMIAN_METRICS}")
-    return GRAMMIAN_METRICS.index(name)
 
 
 def _check_order(order: int) -> int:
     if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or int(order) not in LIE_ORDERS:
         raise InvalidInputError(f"lie_order must be one of {LIE_ORDERS}, got {order!r}")
     return int(order)
-
-
-def regularization(
-    det_median: float, sigma: float, step_length: float, cell: float, relative: float = 1e-3
-) -> float:
-    """Return the determinant regularisation ``eps`` of the Grammian metrics, (nT/m)^4.
-
-    ``eps = max(relative * det_median, 1e-12 * sigma^4 l^2 / L^6)``: a fixed
-    fraction of the median Grammian determinant over the map (so it means the
-    same on any map: determinants ``relative`` times below the typical one
-    count as no information), with a floor for maps whose median determinant
-    is 0 (e.g. all flat). The floor is ``1e-12`` times the determinant of a
-    field that changes by one noise standard deviation per map cell
-    (gradient ``sigma / L``, curvature ``sigma / L^2``, ``l`` the step length).
-
-    Parameters
-    ----------
-    det_median : float
-        Median of ``det(O_G)`` over the map lattice, (nT/m)^4 (>= 0).
-    sigma : float
-        Magnetometer noise, nT (> 0).
-    step_length : float
-        Distance per step ``V dt``, metres (> 0).
-    cell : float
-        Map spacing, metres (> 0).
-    relative : float
-        Fraction of the median (> 0).
-
-    Returns
-    -------
-    float
-        ``eps`` (> 0).
-
-    Examples
-    --------
-    >>> regularization(2.0e6, 100.0, 0.05, 0.25)
-    2000.0
-    >>> regularization(0.0, 100.0, 0.05, 0.25) == 1e-12 * 100.0**4 * 0.05**2 / 0.25**6
-    True
-    """
-    for name, v in (("sigma", sigma), ("step_length", step_length), ("cell", cell), ("relative", relative)):
-        if not (math.isfinite(v) and v > 0):
-            raise InvalidInputError(f"{name} must be a positive finite number, got {v!r}")
-    if not (math.isfinite(det_median) and det_median >= 0):
-        raise InvalidInputError(f"det_median must be a finite number >= 0, got {det_median!r}")
-    floor = 1e-12 * float(sigma) ** 4 * float(step_length) ** 2 / float(cell) ** 6
-    return max(float(relative) * float(det_median), floor)
 
 
 # --------------------------------------------------------------------------- numpy face
@@ -313,53 +219,6 @@ def grammian(rows: ArrayLike) -> NDArray[np.float64]:
     return np.einsum("...ki,...kj->...ij", o, o)
 
 
-def metric_value(G: ArrayLike, name: str, eps: float) -> NDArray[np.float64]:
-    """Evaluate a Grammian metric (a cost, smaller is better) for a batch of Grammians.
-
-    Parameters
-    ----------
-    G : array_like, shape (..., 2, 2)
-        Grammians, nT^2/m^2.
-    name : str
-        One of :data:`GRAMMIAN_METRICS`.
-    eps : float
-        Determinant regularisation, (nT/m)^4 (> 0); ``sqrt(eps)`` regularises
-        the eigenvalue metrics.
-
-    Returns
-    -------
-    ndarray, shape (...)
-        Metric values (finite for every positive ``eps``).
-    """
-    mid = metric_id(name)
-    if not (math.isfinite(eps) and eps > 0):
-        raise InvalidInputError(f"eps must be a positive finite number, got {eps!r}")
-    g = np.asarray(G, dtype=float)
-    b = 0.5 * (g[..., 0, 1] + g[..., 1, 0])
-    return _metric_expr(g[..., 0, 0], b, g[..., 1, 1], mid, eps, np.log, np.sqrt)
-
-
-def _metric_expr(a: Any, b: Any, d: Any, mid: int, eps: float, log: Any, sqrt: Any) -> Any:
-    """Metric of the symmetric 2x2 Grammian ``[[a, b], [b, d]]``, for numpy arrays or CasADi expressions.
-
-    ``log`` and ``sqrt`` are the library's functions (numpy's or CasADi's), so both faces share
-    one formula; the compiled DP kernel mirrors it in ``magopt.guidance.planners.dp``.
-    """
-    delta2 = math.sqrt(eps)
-    if mid == 0:
-        return 1.0 / (a * d - b * b + eps)
-    if mid == 1:
-        return -log(a * d - b * b + eps)
-    if mid == 2:
-        aa = a + delta2
-        dd = d + delta2
-        return (aa + dd) / (aa * dd - b * b)
-    hm = 0.5 * (a - d)
-    sm = (_MIN_EIG_SMOOTH * delta2) ** 2
-    lam = 0.5 * (a + d) - sqrt(hm * hm + b * b + sm)
-    return -log(lam + delta2)
-
-
 def information_matrices(m: MagneticMap, xy: ArrayLike, sigma: float, outside: str = "raise") -> NDArray[np.float64]:
     """Fisher information of one scalar reading per position, ``grad h grad h^T / sigma^2``.
 
@@ -381,34 +240,6 @@ def information_matrices(m: MagneticMap, xy: ArrayLike, sigma: float, outside: s
     """
     g = m.gradient(xy, outside=outside)  # type: ignore[arg-type]
     return np.einsum("ni,nj->nij", g, g) / float(sigma) ** 2
-
-
-def fisher_metric(F: ArrayLike, prior_std: float) -> NDArray[np.float64]:
-    """Cramér-Rao bound trace ``trace((I / prior_std^2 + F)^-1)``, m^2.
-
-    Parameters
-    ----------
-    F : array_like, shape (..., 2, 2)
-        Accumulated measurement information, 1/m^2.
-    prior_std : float
-        Prior position standard deviation, metres (> 0).
-
-    Returns
-    -------
-    ndarray, shape (...)
-        The bound, at most ``2 prior_std^2``.
-
-    Examples
-    --------
-    >>> float(fisher_metric(np.zeros((2, 2)), 0.5))
-    0.5
-    """
-    f = np.asarray(F, dtype=float)
-    p = 1.0 / float(prior_std) ** 2
-    a = f[..., 0, 0] + p
-    b = 0.5 * (f[..., 0, 1] + f[..., 1, 0])
-    d = f[..., 1, 1] + p
-    return (a + d) / (a * d - b * b)
 
 
 @dataclass(frozen=True)
@@ -640,30 +471,6 @@ def casadi_field(m: MagneticMap, name: str = "h5") -> casadi.Function:
     c = _banded_collocation_solve(gx, tx, F)
     c = _banded_collocation_solve(gy, ty, c.T).T
     return ca.Function.bspline(name, [tx.tolist(), ty.tolist()], c.ravel(order="F").tolist(), [5, 5], 1, {})
-
-
-def casadi_metric(G: Any, name: str, eps: float) -> casadi.MX:
-    """Build a Grammian metric as a CasADi expression (the formulas of :func:`metric_value`).
-
-    Parameters
-    ----------
-    G : casadi.MX or casadi.SX, shape (2, 2)
-        Grammian.
-    name : str
-        One of :data:`GRAMMIAN_METRICS`.
-    eps : float
-        Determinant regularisation, (nT/m)^4.
-
-    Returns
-    -------
-    casadi expression
-        Scalar metric.
-    """
-    import casadi as ca
-
-    mid = metric_id(name)
-    b = 0.5 * (G[0, 1] + G[1, 0])
-    return _metric_expr(G[0, 0], b, G[1, 1], mid, eps, ca.log, ca.sqrt)
 
 
 def casadi_grammian_function(

@@ -6,21 +6,20 @@ coordinates normalised to ``[0, 1]`` across the cell (so the table is equally
 well conditioned on a 25 cm lab grid and a 500 m airborne grid with a far-away
 origin), and evaluate value, gradient and Hessian with a compiled kernel.
 
-Cells are located in O(1) on regular and moderately rectilinear knot layouts:
-a uniform lookup table of bins at most half the narrowest cell wide gives the
-cell at each bin's start, and one branch-free comparison step each way
-finishes the search (the same index a binary search gives:
-``b[i] <= p < b[i + 1]``, the last cell closed). Axes whose narrowest cell is
-more than ~16 times narrower than the average are binary-searched.
+Cells are located by :mod:`magopt.maps._cells` (the one cell-locate code:
+:func:`locate`, the lookup tables, :class:`CellLookup` and
+:func:`in_valid_cell`, the inside rule of ``MagneticMap.contains``); this
+module re-exports those names so compiled callers need one import.
 
 This module is private; :class:`magopt.maps.grid.MagneticMap` is its public face.
-The compiled scalar :func:`eval_point` can be called from other numba kernels
-with the arrays of :attr:`BicubicTable.arrays`.
+The compiled scalars :func:`eval_point` and :func:`value_point` can be called
+from other numba kernels with the arrays of :attr:`BicubicTable.arrays`, and
+:func:`in_valid_cell` with those of :attr:`CellLookup.arrays`. See
+``docs/architecture.md``.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -28,34 +27,32 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from magopt.maps._cells import (
+    CellLookup,
+    in_valid_cell,
+    locate,
+    locate_cells,
+    locate_lut,
+    locate_search,
+    lookup,
+)
+
 if TYPE_CHECKING:
     from scipy.interpolate import RectBivariateSpline
 
-__all__ = ["BicubicTable", "eval_point", "fit_spline", "fit_table", "locate", "table_from_spline"]
-
-# The lookup table has at most this many bins per cell. Grids whose narrowest
-# cell is far narrower than the average (or at the limit of float resolution)
-# use a binary search instead, and stay correct.
-_MAX_BINS_PER_CELL = 32
-
-
-def _lookup(b: NDArray[np.float64]) -> tuple[float, NDArray[np.int64], bool]:
-    """Inverse bin width, cell index at each bin start, and whether to binary-search instead.
-
-    Bins are at most half the narrowest cell wide, so a bin and its rounding
-    neighbourhood hold at most one break point: the cell of any point in a bin
-    is the bin's cell, the one before or the one after.
-    """
-    ncell = b.size - 1
-    extent = float(b[-1] - b[0])
-    wmin = float(np.min(np.diff(b)))
-    wanted = math.ceil(2.0 * extent / wmin) + 1
-    tiny = wmin < 1e-12 * max(abs(float(b[0])), abs(float(b[-1])), extent)
-    capped = wanted > _MAX_BINS_PER_CELL * ncell + 64 or tiny
-    nbins = 1 if capped else wanted
-    starts = b[0] + extent * (np.arange(nbins) / nbins)
-    lut = np.clip(np.searchsorted(b, starts, side="right") - 1, 0, ncell - 1).astype(np.int64)
-    return nbins / extent, lut, capped
+__all__ = [
+    "BicubicTable",
+    "CellLookup",
+    "cell_value",
+    "eval_point",
+    "fit_spline",
+    "fit_table",
+    "in_valid_cell",
+    "locate",
+    "locate_cells",
+    "table_from_spline",
+    "value_point",
+]
 
 
 @dataclass(frozen=True)
@@ -102,8 +99,8 @@ class BicubicTable:
     capped: NDArray[np.int64] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        iwx, lx, cx = _lookup(self.bx)
-        iwy, ly, cy = _lookup(self.by)
+        iwx, lx, cx = lookup(self.bx)
+        iwy, ly, cy = lookup(self.by)
         object.__setattr__(self, "x_lut", lx)
         object.__setattr__(self, "y_lut", ly)
         object.__setattr__(self, "inv_w", np.array([iwx, iwy]))
@@ -270,64 +267,6 @@ def table_from_spline(spline: RectBivariateSpline, offset: float = 0.0) -> Bicub
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _locate_lut(b, lut, inv_w, p):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    last = b.shape[0] - 2
-    nbins = lut.shape[0]
-    t = (p - b[0]) * inv_w
-    k = int(t) if t > 0.0 else 0
-    k = min(k, nbins - 1)
-    i = lut[k]
-    # one branch-free step each way finishes the search (see _lookup)
-    i -= p < b[i]
-    i = max(i, 0)
-    i += p >= b[i + 1]
-    return min(i, last)
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _locate_search(b, p):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    lo = 0
-    hi = b.shape[0] - 2
-    while lo < hi:
-        mid = (lo + hi + 1) >> 1
-        if b[mid] <= p:
-            lo = mid
-        else:
-            hi = mid - 1
-    return lo
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def locate(  # pragma: no cover - compiled
-    b: NDArray[np.float64], lut: NDArray[np.int64], inv_w: float, capped: int, p: float
-) -> int:
-    """Cell index ``i`` with ``b[i] <= p < b[i + 1]`` (last cell closed; clipped to the cells).
-
-    Parameters
-    ----------
-    b : ndarray, shape (ncell + 1,)
-        Strictly increasing break points.
-    lut : ndarray of int64, shape (nbins,)
-        Cell at the start of each lookup bin (:attr:`BicubicTable.x_lut`).
-    inv_w : float
-        Inverse bin width, 1/m.
-    capped : int
-        Non-zero to binary-search instead (the lookup table would be too
-        large for this grid).
-    p : float
-        Coordinate, metres.
-
-    Returns
-    -------
-    int
-        Cell index in ``[0, ncell - 1]``.
-    """
-    if capped:
-        return _locate_search(b, p)
-    return _locate_lut(b, lut, inv_w, p)
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
 def _cell(c, u, v, ihx, ihy):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
     # value, d/dx, d/dy, d2/dx2, d2/dxdy, d2/dy2 of the cell polynomial c[a, b] u^a v^b
     q0 = ((c[0, 3] * v + c[0, 2]) * v + c[0, 1]) * v + c[0, 0]
@@ -376,15 +315,62 @@ def eval_point(bx, by, x_lut, y_lut, inv_w, capped, coef, px, py):  # type: igno
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _store(c, u, v, ihx, ihy, order, k, value, grad, hess):  # type: ignore[no-untyped-def]  # pragma: no cover
+def cell_value(coef, i, j, u, v):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+    """Value of one cell polynomial ``sum coef[i, j, a, b] u**a v**b`` (compiled; no derivatives).
+
+    The cell is indexed here rather than sliced by the caller: a ``coef[i, j]``
+    view built in a hot loop costs more than the polynomial.
+
+    Parameters
+    ----------
+    coef : ndarray, shape (ncx, ncy, 4, 4)
+        ``BicubicTable.coef``.
+    i, j : int
+        The cell (from :func:`locate` on each axis).
+    u, v : float
+        Local coordinates in the cell, ``(x - bx[i]) / (bx[i + 1] - bx[i])``
+        and likewise ``v`` (in ``[0, 1]`` inside the cell).
+
+    Returns
+    -------
+    float
+        The polynomial's value.
+    """
+    q0 = ((coef[i, j, 0, 3] * v + coef[i, j, 0, 2]) * v + coef[i, j, 0, 1]) * v + coef[i, j, 0, 0]
+    q1 = ((coef[i, j, 1, 3] * v + coef[i, j, 1, 2]) * v + coef[i, j, 1, 1]) * v + coef[i, j, 1, 0]
+    q2 = ((coef[i, j, 2, 3] * v + coef[i, j, 2, 2]) * v + coef[i, j, 2, 1]) * v + coef[i, j, 2, 0]
+    q3 = ((coef[i, j, 3, 3] * v + coef[i, j, 3, 2]) * v + coef[i, j, 3, 1]) * v + coef[i, j, 3, 0]
+    return ((q3 * u + q2) * u + q1) * u + q0
+
+
+@numba.njit(cache=True, nogil=True)
+def value_point(bx, by, x_lut, y_lut, inv_w, capped, coef, px, py):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Value of a :class:`BicubicTable` at one point (compiled; :func:`eval_point` without derivatives).
+
+    Parameters
+    ----------
+    bx, by, x_lut, y_lut, inv_w, capped, coef : ndarray
+        :attr:`BicubicTable.arrays`.
+    px, py : float
+        The point, metres (inside the break points; outside, the edge cell's
+        polynomial is extrapolated).
+
+    Returns
+    -------
+    float
+        The spline's value.
+    """
+    i = locate(bx, x_lut, inv_w[0], capped[0], px)
+    j = locate(by, y_lut, inv_w[1], capped[1], py)
+    return cell_value(coef, i, j, (px - bx[i]) / (bx[i + 1] - bx[i]), (py - by[j]) / (by[j + 1] - by[j]))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _store(coef, i, j, u, v, ihx, ihy, order, k, value, grad, hess):  # type: ignore[no-untyped-def]  # pragma: no cover
     if order == 0:  # values only: skip the derivative terms
-        q0 = ((c[0, 3] * v + c[0, 2]) * v + c[0, 1]) * v + c[0, 0]
-        q1 = ((c[1, 3] * v + c[1, 2]) * v + c[1, 1]) * v + c[1, 0]
-        q2 = ((c[2, 3] * v + c[2, 2]) * v + c[2, 1]) * v + c[2, 0]
-        q3 = ((c[3, 3] * v + c[3, 2]) * v + c[3, 1]) * v + c[3, 0]
-        value[k] = ((q3 * u + q2) * u + q1) * u + q0
+        value[k] = cell_value(coef, i, j, u, v)
         return
-    h, hx, hy, hxx, hxy, hyy = _cell(c, u, v, ihx, ihy)
+    h, hx, hy, hxx, hxy, hyy = _cell(coef[i, j], u, v, ihx, ihy)
     value[k] = h
     grad[k, 0] = hx
     grad[k, 1] = hy
@@ -403,11 +389,11 @@ def _kernel_lut(bx, by, x_lut, y_lut, inv_w, coef, px, py, order, value, grad, h
     for k in range(px.shape[0]):
         x = px[k]
         y = py[k]
-        i = _locate_lut(bx, x_lut, iwx, x)
-        j = _locate_lut(by, y_lut, iwy, y)
+        i = locate_lut(bx, x_lut, iwx, x)
+        j = locate_lut(by, y_lut, iwy, y)
         ihx = 1.0 / (bx[i + 1] - bx[i])
         ihy = 1.0 / (by[j + 1] - by[j])
-        _store(coef[i, j], (x - bx[i]) * ihx, (y - by[j]) * ihy, ihx, ihy, order, k, value, grad, hess)
+        _store(coef, i, j, (x - bx[i]) * ihx, (y - by[j]) * ihy, ihx, ihy, order, k, value, grad, hess)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -419,8 +405,9 @@ def _kernel_any(bx, by, x_lut, y_lut, inv_w, capped, coef, px, py, order, value,
     for k in range(px.shape[0]):
         x = px[k]
         y = py[k]
-        i = _locate_search(bx, x) if cx else _locate_lut(bx, x_lut, iwx, x)
-        j = _locate_search(by, y) if cy else _locate_lut(by, y_lut, iwy, y)
+        i = locate_search(bx, x) if cx else locate_lut(bx, x_lut, iwx, x)
+        j = locate_search(by, y) if cy else locate_lut(by, y_lut, iwy, y)
         ihx = 1.0 / (bx[i + 1] - bx[i])
         ihy = 1.0 / (by[j + 1] - by[j])
-        _store(coef[i, j], (x - bx[i]) * ihx, (y - by[j]) * ihy, ihx, ihy, order, k, value, grad, hess)
+        _store(coef, i, j, (x - bx[i]) * ihx, (y - by[j]) * ihy, ihx, ihy, order, k, value, grad, hess)
+

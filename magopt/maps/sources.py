@@ -29,8 +29,12 @@ vehicle's heading ``theta`` is the unicycle angle, counter-clockwise from the
 
 from __future__ import annotations
 
-import numpy as np
+from types import ModuleType
 
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from magopt import _validate
 from magopt.errors import InvalidInputError
 
 __all__ = [
@@ -49,7 +53,11 @@ MU0_OVER_4PI = 1e-7
 # --------------------------------------------------------------------------- checks
 
 
-def _harmonica():
+Grid = tuple[NDArray[np.float64], NDArray[np.float64], float, tuple[NDArray[np.float64], ...]]
+"""Checked observation grid: axes ``x`` (nx,), ``y`` (ny,), height (m) and east/north/up node coordinates."""
+
+
+def _harmonica() -> ModuleType:
     """Import harmonica (an optional dependency: ``pip install 'magopt[maps]'``)."""
     try:
         import harmonica
@@ -61,7 +69,7 @@ def _harmonica():
     return harmonica
 
 
-def _axis(values, name):
+def _axis(values: ArrayLike, name: str) -> NDArray[np.float64]:
     """Return a validated 1-D, finite, strictly increasing float axis."""
     try:
         arr = np.asarray(values, dtype=float)
@@ -76,29 +84,14 @@ def _axis(values, name):
     return arr
 
 
-def _finite_scalar(value, name):
-    """Return ``value`` as a finite float or raise :class:`InvalidInputError`."""
-    try:
-        out = float(value)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"{name} must be a finite number, got {value!r}") from exc
-    if not np.isfinite(out):
-        raise InvalidInputError(f"{name} must be a finite number, got {value!r}")
-    return out
-
-
-def _angles(inclination_deg, declination_deg):
-    """Validate the Earth field angles (degrees)."""
-    inc = _finite_scalar(inclination_deg, "inclination_deg")
-    dec = _finite_scalar(declination_deg, "declination_deg")
-    if not -90.0 <= inc <= 90.0:
-        raise InvalidInputError(f"inclination_deg must be in [-90, 90] degrees, got {inc!r}")
-    if not -360.0 <= dec <= 360.0:
-        raise InvalidInputError(f"declination_deg must be in [-360, 360] degrees, got {dec!r}")
+def _angles(inclination_deg: float, declination_deg: float) -> tuple[float, float]:
+    """Validate the Earth field angles (degrees): inclination in [-90, 90], declination in [-360, 360]."""
+    inc = _validate.finite("inclination_deg", inclination_deg, low=-90.0, high=90.0)
+    dec = _validate.finite("declination_deg", declination_deg, low=-360.0, high=360.0)
     return inc, dec
 
 
-def _table(values, name, ncols, what):
+def _table(values: ArrayLike, name: str, ncols: int, what: str) -> NDArray[np.float64]:
     """Return ``values`` as a finite ``(n, ncols)`` float array, ``n >= 1``."""
     try:
         arr = np.asarray(values, dtype=float)
@@ -113,7 +106,7 @@ def _table(values, name, ncols, what):
     return arr
 
 
-def _vectors(values, n, name, unit, inc, dec):
+def _vectors(values: ArrayLike, n: int, name: str, unit: str, inc: float, dec: float) -> NDArray[np.float64]:
     """Return ``(n, 3)`` east/north/up vectors from vectors or along-field scalars.
 
     A scalar or a 1-D array of ``n`` values is read as magnitudes along the
@@ -140,17 +133,17 @@ def _vectors(values, n, name, unit, inc, dec):
     return arr
 
 
-def _observation(x, y, height):
+def _observation(x: ArrayLike, y: ArrayLike, height: float) -> Grid:
     """Return validated axes, the height and the harmonica coordinates of the grid."""
     xa = _axis(x, "x")
     ya = _axis(y, "y")
-    h = _finite_scalar(height, "height")
+    h = _validate.finite("height", height)
     east, north = np.meshgrid(xa, ya)
     up = np.full_like(east, h)
     return xa, ya, h, (east, north, up)
 
 
-def _check_result(values, what, hint):
+def _check_result(values: NDArray[np.float64], what: str, hint: str) -> NDArray[np.float64]:
     """Raise if a forward model produced non-finite values at some node."""
     bad = ~np.isfinite(values)
     if np.any(bad):
@@ -165,7 +158,9 @@ _PRISM_HINT = (
 )
 
 
-def _check_dipoles_off_grid(xa, ya, height, locs):
+def _check_dipoles_off_grid(
+    xa: NDArray[np.float64], ya: NDArray[np.float64], height: float, locs: NDArray[np.float64]
+) -> None:
     """Reject dipoles located exactly on an observation node (a singular field)."""
     for k, (e, n, u) in enumerate(locs):
         on_plane = np.isclose(u, height, rtol=0.0, atol=1e-12)
@@ -179,7 +174,7 @@ def _check_dipoles_off_grid(xa, ya, height, locs):
 # --------------------------------------------------------------------------- public
 
 
-def earth_field_direction(inclination_deg, declination_deg):
+def earth_field_direction(inclination_deg: float, declination_deg: float) -> NDArray[np.float64]:
     """Return the unit vector of the Earth (regional) field in the map frame.
 
     Parameters
@@ -203,7 +198,13 @@ def earth_field_direction(inclination_deg, declination_deg):
     return np.array([np.cos(inc) * np.sin(dec), np.cos(inc) * np.cos(dec), -np.sin(inc)])
 
 
-def gaussian_source(x, y, amplitude=3000.0, center=(0.0, 0.0), width=1.5):
+def gaussian_source(
+    x: ArrayLike,
+    y: ArrayLike,
+    amplitude: float = 3000.0,
+    center: ArrayLike = (0.0, 0.0),
+    width: float = 1.5,
+) -> NDArray[np.float64]:
     """Compute the anomaly of one symmetric Gaussian source (the paper's virtual scenario).
 
     ``h(x, y) = amplitude * exp(-((x - cx)**2 + (y - cy)**2) / (2 * width**2))``.
@@ -245,18 +246,16 @@ def gaussian_source(x, y, amplitude=3000.0, center=(0.0, 0.0), width=1.5):
     """
     xa = _axis(x, "x")
     ya = _axis(y, "y")
-    amp = _finite_scalar(amplitude, "amplitude")
-    w = _finite_scalar(width, "width")
-    if w <= 0:
-        raise InvalidInputError(f"width must be > 0 metres, got {width!r}")
-    c = np.asarray(center, dtype=float) if np.ndim(center) == 1 else None
-    if c is None or c.shape != (2,) or not np.all(np.isfinite(c)):
-        raise InvalidInputError(f"center must be two finite numbers (cx, cy) in metres, got {center!r}")
+    amp = _validate.finite("amplitude", amplitude)
+    w = _validate.positive("width", width)
+    c = _validate.position("center", center)
     r2 = (xa[None, :] - c[0]) ** 2 + (ya[:, None] - c[1]) ** 2
     return amp * np.exp(-0.5 * r2 / w**2)
 
 
-def _dipole_vector(grid, dipoles, moments, inc, dec):
+def _dipole_vector(
+    grid: Grid, dipoles: ArrayLike, moments: ArrayLike, inc: float, dec: float
+) -> tuple[NDArray[np.float64], ...]:
     """Validate dipoles and return their (be, bn, bu) field on ``grid`` (nT)."""
     xa, ya, height, coords = grid
     locs = _table(dipoles, "dipoles", 3, "easting, northing, upward in metres")
@@ -271,7 +270,9 @@ def _dipole_vector(grid, dipoles, moments, inc, dec):
     return tuple(_check_result(np.asarray(c, dtype=float), "the dipole field", _DIPOLE_HINT) for c in comps)
 
 
-def _prism_vector(grid, prisms, magnetization, inc, dec):
+def _prism_vector(
+    grid: Grid, prisms: ArrayLike, magnetization: ArrayLike, inc: float, dec: float
+) -> tuple[NDArray[np.float64], ...]:
     """Validate prisms and return their (be, bn, bu) field on ``grid`` (nT)."""
     coords = grid[3]
     boxes = _check_prisms(prisms)
@@ -282,7 +283,7 @@ def _prism_vector(grid, prisms, magnetization, inc, dec):
     return tuple(_check_result(np.asarray(c, dtype=float), "the prism field", _PRISM_HINT) for c in comps)
 
 
-def _check_prisms(prisms):
+def _check_prisms(prisms: ArrayLike) -> NDArray[np.float64]:
     """Validate prism boundaries ``[west, east, south, north, bottom, top]``."""
     arr = _table(prisms, "prisms", 6, "west, east, south, north, bottom, top in metres")
     for lo, hi, label in ((0, 1, "west < east"), (2, 3, "south < north"), (4, 5, "bottom < top")):
@@ -292,7 +293,15 @@ def _check_prisms(prisms):
     return arr
 
 
-def dipole_field(x, y, dipoles, moments, inclination_deg, declination_deg, height=0.0):
+def dipole_field(
+    x: ArrayLike,
+    y: ArrayLike,
+    dipoles: ArrayLike,
+    moments: ArrayLike,
+    inclination_deg: float,
+    declination_deg: float,
+    height: float = 0.0,
+) -> NDArray[np.float64]:
     """Compute the total-field anomaly of point dipoles on a horizontal grid.
 
     Computes the anomalous field vector with :func:`harmonica.dipole_magnetic`
@@ -346,7 +355,15 @@ def dipole_field(x, y, dipoles, moments, inclination_deg, declination_deg, heigh
     return np.asarray(_harmonica().total_field_anomaly(vector, inc, dec), dtype=float)
 
 
-def prism_field(x, y, prisms, magnetization, inclination_deg, declination_deg, height=0.0):
+def prism_field(
+    x: ArrayLike,
+    y: ArrayLike,
+    prisms: ArrayLike,
+    magnetization: ArrayLike,
+    inclination_deg: float,
+    declination_deg: float,
+    height: float = 0.0,
+) -> NDArray[np.float64]:
     """Compute the total-field anomaly of uniformly magnetised rectangular prisms on a grid.
 
     Computes the anomalous field vector with :func:`harmonica.prism_magnetic`
@@ -404,20 +421,20 @@ def prism_field(x, y, prisms, magnetization, inclination_deg, declination_deg, h
 
 
 def heading_model_from_sources(
-    x,
-    y,
-    inclination_deg,
-    declination_deg,
+    x: ArrayLike,
+    y: ArrayLike,
+    inclination_deg: float,
+    declination_deg: float,
     *,
-    dipoles=None,
-    moments=None,
-    prisms=None,
-    magnetization=None,
-    height=0.0,
-    earth_intensity=45000.0,
-    vehicle_field=(80.0, -40.0),
-    vertical_coupling=(0.02, 0.01),
-):
+    dipoles: ArrayLike | None = None,
+    moments: ArrayLike | None = None,
+    prisms: ArrayLike | None = None,
+    magnetization: ArrayLike | None = None,
+    height: float = 0.0,
+    earth_intensity: float = 45000.0,
+    vehicle_field: ArrayLike = (80.0, -40.0),
+    vertical_coupling: ArrayLike = (0.02, 0.01),
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Compute the heading effect of the vehicle's own magnetisation at each grid node.
 
     A scalar magnetometer on a vehicle also sees the vehicle's own field ``v``
@@ -491,19 +508,9 @@ def heading_model_from_sources(
     """
     inc, dec = _angles(inclination_deg, declination_deg)
     grid = _observation(x, y, height)
-    f0 = _finite_scalar(earth_intensity, "earth_intensity")
-    if f0 <= 0:
-        raise InvalidInputError(f"earth_intensity must be > 0 nT, got {earth_intensity!r}")
-    vf = np.asarray(vehicle_field, dtype=float)
-    if vf.shape != (2,) or not np.all(np.isfinite(vf)):
-        raise InvalidInputError(
-            f"vehicle_field must be two finite numbers (forward, left) in nT, got {vehicle_field!r}"
-        )
-    kc = np.asarray(vertical_coupling, dtype=float)
-    if kc.shape != (2,) or not np.all(np.isfinite(kc)):
-        raise InvalidInputError(
-            f"vertical_coupling must be two finite numbers (forward, left), got {vertical_coupling!r}"
-        )
+    f0 = _validate.positive("earth_intensity", earth_intensity)
+    vf = _validate.vector("vehicle_field (forward, left)", vehicle_field, 2, unit="nT")
+    kc = _validate.vector("vertical_coupling (forward, left)", vertical_coupling, 2)
     if (dipoles is None) != (moments is None):
         raise InvalidInputError("dipoles and moments must be given together (or neither)")
     if (prisms is None) != (magnetization is None):
@@ -511,10 +518,10 @@ def heading_model_from_sources(
 
     shape = grid[3][0].shape
     field = [np.zeros(shape), np.zeros(shape), np.zeros(shape)]
-    if dipoles is not None:
+    if dipoles is not None and moments is not None:
         for k, comp in enumerate(_dipole_vector(grid, dipoles, moments, inc, dec)):
             field[k] = field[k] + comp
-    if prisms is not None:
+    if prisms is not None and magnetization is not None:
         for k, comp in enumerate(_prism_vector(grid, prisms, magnetization, inc, dec)):
             field[k] = field[k] + comp
     anomaly_up = field[2]

@@ -1,9 +1,12 @@
-"""Simulation: the closed loop (truth, sensor, filter, planner) and its :class:`Run` record.
+"""Simulation: missions (:class:`Scenario`), the closed loop (truth, sensor, filter, planner) and its :class:`Run`.
 
 Fourth wing of the data flow: calls planners only through the
-:class:`~magopt.guidance.planners.base.Planner` interface.
+:class:`~magopt.guidance.planners.base.Planner` interface and filters through the
+:class:`~magopt.estimation.filtering.Filter` protocol (re-exported here).
 """
 
-from magopt.sim.closed_loop import Filter, Run, simulate
+from magopt.estimation.filtering import Filter
+from magopt.sim.closed_loop import Run, simulate
+from magopt.sim.scenario import MISSIONS, Scenario, default_mission, map_scale
 
-__all__ = ["Filter", "Run", "simulate"]
+__all__ = ["MISSIONS", "Filter", "Run", "Scenario", "default_mission", "map_scale", "simulate"]

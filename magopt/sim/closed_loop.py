@@ -24,18 +24,17 @@ Examples
 
 from __future__ import annotations
 
-import enum
 import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from magopt.errors import InvalidInputError
-from magopt.estimation.belief import Belief
+from magopt.estimation.filtering import Filter
 from magopt.estimation.sensor import Magnetometer
 from magopt.estimation.vehicle import as_poses, wrap_angle
 from magopt.guidance.planners.base import Planner, PlanStatus
@@ -45,73 +44,7 @@ from magopt.rng import RngLike
 if TYPE_CHECKING:
     import xarray
 
-__all__ = ["Filter", "Run", "simulate"]
-
-
-@runtime_checkable
-class Filter(Protocol):
-    """What :func:`simulate` needs of a filter (particle or grid)."""
-
-    def initialize(self, pose: ArrayLike, cov: ArrayLike | None = None) -> None:
-        """Spread the belief around a pose.
-
-        Parameters
-        ----------
-        pose : array_like, shape (3,)
-            Mean pose ``[x, y, theta]``, m and rad.
-        cov : array_like, shape (3, 3), optional
-            Covariance; the filter's default (the paper's P0) when ``None``.
-        """
-        ...
-
-    def predict(self, omega: float, speed: float | None = None) -> None:
-        """Propagate the belief one step.
-
-        Parameters
-        ----------
-        omega : float
-            Applied yaw rate, rad/s.
-        speed : float, optional
-            Forward speed override, m/s.
-        """
-        ...
-
-    def update(self, z: float, heading: float | None = None) -> None:
-        """Fuse one reading.
-
-        Parameters
-        ----------
-        z : float
-            Magnetometer reading, nT.
-        heading : float, optional
-            Heading for the heading model, rad; per particle/cell when ``None``.
-        """
-        ...
-
-    def reseed(self, rng: RngLike) -> None:
-        """Replace the filter's random generator.
-
-        Parameters
-        ----------
-        rng : numpy.random.Generator or int or None
-            The new source of randomness.
-        """
-        ...
-
-    @property
-    def belief(self) -> Belief:
-        """The current belief."""
-        ...
-
-    @property
-    def events(self) -> Any:
-        """Event counts since initialisation; ``events.as_dict()`` gives ``{name: count}``."""
-        ...
-
-    @property
-    def last_event(self) -> enum.Enum:
-        """The most significant event of the last step (an enum whose ``name`` is recorded)."""
-        ...
+__all__ = ["Run", "simulate"]
 
 
 @dataclass(frozen=True)
@@ -140,8 +73,9 @@ class Run:
     status : tuple of str, length T
         :class:`~magopt.guidance.planners.base.PlanStatus` value of each plan.
     filter_event : tuple of str, length T
-        The filter's most significant event in each step (``"none"``,
-        ``"resampled"``, ``"recovered"``, ...).
+        The filter's most significant event in each step: the lower-case name of a
+        :class:`~magopt.estimation.filtering.FilterEvent` (``"none"``,
+        ``"resampled"``, ``"truncated"``, ``"recovered"``).
     measured : ndarray of bool, shape (T + 1,)
         Whether a magnetometer reading was fused at that time.
     z : ndarray, shape (T + 1,)

@@ -17,9 +17,10 @@ import time
 import numpy as np
 from numpy.typing import ArrayLike
 
+from magopt import _validate
 from magopt.errors import InvalidInputError
 from magopt.estimation.belief import Belief, as_belief
-from magopt.estimation.vehicle import wrap_angle
+from magopt.guidance.planners import steering
 from magopt.guidance.planners.base import Plan, Planner, PlanStatus
 from magopt.guidance.problem import GuidanceProblem
 
@@ -30,8 +31,9 @@ class GoalPlanner(Planner):
     """Pure pursuit of the goal with a saturated yaw rate.
 
     At each predicted step the yaw rate is the heading error to the goal
-    divided by ``dt``, clipped to ``±max_rate``. When the next position would
-    leave the map margin the planner steers toward the map centre instead.
+    divided by ``dt``, clipped to ``±max_rate``. When the position two steps
+    ahead would leave the map margin the planner steers toward the map centre
+    instead (:func:`~magopt.guidance.planners.steering.pursuit`).
 
     Parameters
     ----------
@@ -46,10 +48,8 @@ class GoalPlanner(Planner):
     def __init__(self, problem: GuidanceProblem, max_rate_deg: float = 45.0) -> None:
         if not isinstance(problem, GuidanceProblem):
             raise InvalidInputError(f"problem must be a GuidanceProblem, got {type(problem).__name__}")
-        if not (math.isfinite(max_rate_deg) and max_rate_deg > 0):
-            raise InvalidInputError(f"max_rate_deg must be a positive number of deg/s, got {max_rate_deg!r}")
         self.problem = problem
-        self.max_rate_deg = float(max_rate_deg)
+        self.max_rate_deg = float(_validate.positive("max_rate_deg (deg/s)", max_rate_deg))
 
     def plan(self, belief: Belief | ArrayLike, goal: ArrayLike | None = None) -> Plan:
         """Plan ``problem.horizon`` steps of goal pursuit from the belief mean.
@@ -72,24 +72,8 @@ class GoalPlanner(Planner):
         g = prob.goal_for(goal)
         pose = as_belief(belief).mean
         veh = prob.vehicle
-        h = prob.horizon
-        rmax = math.radians(self.max_rate_deg)
-        (x0, x1), (y0, y1) = prob.map.bounds
-        centre = np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0])
-        states = np.empty((h + 1, 3))
-        states[0] = pose
-        omega = np.empty(h)
-        turned_back = False
-        for k in range(h):
-            s = states[k]
-            target = g
-            ahead = veh.step(veh.step(s, 0.0), 0.0)[0, :2]
-            if not bool(prob.inside(ahead[None, :])[0]):
-                target = centre
-                turned_back = True
-            err = float(wrap_angle(math.atan2(target[1] - s[1], target[0] - s[0]) - s[2]))
-            omega[k] = float(np.clip(err / veh.dt, -rmax, rmax))
-            states[k + 1] = veh.step(s, omega[k])[0]
+        omega, turned_back = steering.pursuit(prob, pose, prob.horizon, g, math.radians(self.max_rate_deg))
+        states = veh.rollout(pose, omega)
         dist = float(np.hypot(*(states[-1, :2] - g)))
         d0 = float(np.hypot(*(pose[:2] - g)))
         if d0 <= float(prob.goal_radius):  # type: ignore[arg-type]

@@ -1,0 +1,91 @@
+"""``magopt bench`` and ``python benchmarks/dp_vs_nlp.py``: run :mod:`magopt.experiments.bench`, print its report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
+
+from magopt.experiments.bench import BenchConfig, BenchResult, run_bench
+
+__all__ = ["add_bench_parser", "main", "run_bench_cmd"]
+
+
+def _print_summary(res: BenchResult) -> None:
+    md = [f for f in res.files if f.suffix == ".md"]
+    if md:
+        print(md[0].read_text())
+    for name, ok, detail in res.targets:
+        print(f"{'PASS' if ok else 'FAIL'}  {name}: {detail}")
+    print("wrote " + ", ".join(str(f) for f in res.files))
+
+
+def run_bench_cmd(args: argparse.Namespace) -> int:
+    """Run the benchmark with the parsed flags and print its report.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Flags of :func:`add_bench_parser`.
+
+    Returns
+    -------
+    int
+        Exit status 0.
+    """
+    cfg = BenchConfig.quick() if args.quick else BenchConfig()
+    if args.seeds is not None:
+        cfg = replace(cfg, seeds=int(args.seeds))
+    res = run_bench(cfg, out=args.out, progress=True, resume=bool(args.resume))
+    _print_summary(res)
+    return 0
+
+
+def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``magopt bench`` subcommand.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The ``magopt`` subcommand registry.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The new parser (its ``func`` runs the benchmark and returns the exit status).
+    """
+    p = subparsers.add_parser(
+        "bench", help="DP vs NLP benchmark: solve time per step, planned cost, closed loop (table + figure)",
+        description="Benchmark DPPlanner (full, pruned) against NLPPlanner (shift, dp-seeded, multistart) on the "
+                    "gaussian and lab maps for horizons 3..20; writes dp_vs_nlp.md/.csv/_time.png and prints "
+                    "PASS/FAIL per target.",
+    )
+    p.add_argument("--quick", action="store_true", help="the one-minute version (fewer horizons, poses and seeds)")
+    p.add_argument("--out", default="magopt-bench", help="output folder (default magopt-bench)")
+    p.add_argument("--seeds", type=int, default=None, help="closed-loop seeds (default 20; quick 3; 0 skips)")
+    p.add_argument("--resume", action="store_true",
+                   help="reuse the jobs an interrupted run with the same settings finished (OUT/cache/)")
+    p.set_defaults(func=run_bench_cmd)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the benchmark from the command line (``python benchmarks/dp_vs_nlp.py [--quick]``).
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit status (0).
+    """
+    ap = argparse.ArgumentParser(prog="dp_vs_nlp", description="DP vs NLP benchmark")
+    sub = ap.add_subparsers(dest="command")
+    add_bench_parser(sub)
+    args = ap.parse_args(["bench", *(sys.argv[1:] if argv is None else argv)])
+    return int(args.func(args))

@@ -1,0 +1,191 @@
+"""The CasADi face of the guidance cost (what NLP transcriptions minimise).
+
+Each function mirrors a numpy method of :class:`~magopt.guidance.problem.GuidanceProblem`
+(:meth:`~GuidanceProblem.stage_terms`, :meth:`~GuidanceProblem.path_cost`,
+:meth:`~GuidanceProblem.horizon_cost`) and equals it to round-off; the problem's
+``casadi_*`` methods call them. The map enters through the problem's
+differentiable field (:meth:`GuidanceProblem.casadi_field`), which is 0 outside
+the grid: transcriptions add :attr:`GuidanceProblem.inner_bounds` as constraints.
+
+Examples
+--------
+>>> import casadi as ca, magopt as mo
+>>> prob = mo.GuidanceProblem(mo.maps.builtin("lab"), goal=(2.0, 2.5), horizon=2)
+>>> cost, terms = horizon_cost(prob, [-2.0, 0.5, 0.0], ca.MX.sym("w", 2))
+>>> sorted(terms)
+['goal', 'obs']
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from magopt._validate import position
+from magopt.errors import InvalidInputError
+from magopt.guidance import metrics
+from magopt.guidance import normalization as norm
+
+if TYPE_CHECKING:
+    import casadi
+
+    from magopt.guidance.problem import GuidanceProblem
+
+__all__ = ["horizon_cost", "path_cost", "stage_cost", "stage_terms"]
+
+
+def _goal(problem: GuidanceProblem, goal: Any) -> Any:
+    """Return the goal as a CasADi value: the problem's, a symbol, or a validated position."""
+    import casadi as ca
+
+    if goal is None:
+        return ca.DM(problem.goal_xy)
+    if isinstance(goal, (ca.MX, ca.SX, ca.DM)):
+        return goal
+    return ca.DM(position("goal", goal))
+
+
+def stage_terms(
+    problem: GuidanceProblem, pose_prev: Any, pose: Any, goal: Any = None
+) -> tuple[casadi.MX, casadi.MX]:
+    """Return the unweighted goal and information terms of one stage (CasADi face of ``stage_terms``).
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        The formulation.
+    pose_prev : casadi.MX, shape (3, 1)
+        Pose before the step.
+    pose : casadi.MX, shape (3, 1)
+        Pose after the step.
+    goal : casadi.MX or array_like, shape (2,), optional
+        Goal (a parameter symbol is fine); default the problem's.
+
+    Returns
+    -------
+    goal_term, info_term : casadi.MX
+        Scalars.
+    """
+    if not problem.stage_additive:
+        raise InvalidInputError("metric 'fisher' is accumulated over the path; use casadi_path_cost")
+    g = _goal(problem, goal)
+    nz = problem.normalization
+    if problem.normalize:
+        ell = nz.step_length
+        gt = norm.progress(norm.casadi_distance(pose_prev, g, ell), norm.casadi_distance(pose, g, ell), ell)
+    else:
+        gt = (pose[0] - g[0]) ** 2 + (pose[1] - g[1]) ** 2
+    _, _, val = problem.casadi_observability()(pose)
+    it = norm.casadi_squash((val - nz.info_center) / nz.info_scale, problem.squashed)
+    return gt, it
+
+
+def stage_cost(problem: GuidanceProblem, pose_prev: Any, pose: Any, goal: Any = None) -> casadi.MX:
+    """Return the weighted stage cost ``W_goal G + W_obs I`` (CasADi).
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        The formulation.
+    pose_prev : casadi.MX, shape (3, 1)
+        Pose before the step.
+    pose : casadi.MX, shape (3, 1)
+        Pose after the step.
+    goal : casadi.MX or array_like, shape (2,), optional
+        Goal; default the problem's.
+
+    Returns
+    -------
+    casadi.MX
+        Scalar; summed over ``j = 1 .. H`` it equals :meth:`GuidanceProblem.path_cost` to round-off.
+    """
+    gt, it = stage_terms(problem, pose_prev, pose, goal)
+    if problem.w_obs == 0:
+        return problem.w_goal * gt
+    return problem.w_goal * gt + problem.w_obs * it
+
+
+def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None) -> tuple[Any, dict[str, Any]]:
+    """Return the cost of a symbolic path (CasADi face of :meth:`GuidanceProblem.path_cost`), any metric.
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        The formulation.
+    states : casadi.MX, shape (3, H + 1)
+        Poses ``x_0 .. x_H`` as columns (e.g. multiple-shooting variables).
+    goal : casadi.MX or array_like, shape (2,), optional
+        Goal; default the problem's.
+
+    Returns
+    -------
+    cost : casadi.MX
+        Scalar.
+    terms : dict
+        Weighted ``"goal"`` and ``"obs"`` (scalars).
+    """
+    import casadi as ca
+
+    n1 = int(states.shape[1])
+    if int(states.shape[0]) != 3 or n1 < 2:
+        raise InvalidInputError(f"states must be a (3, H + 1) CasADi matrix with H >= 1, got {states.shape}")
+    g = _goal(problem, goal)
+    h = n1 - 1
+    nz = problem.normalization
+    goal_sum: Any = 0
+    info_sum: Any = 0
+    if problem.stage_additive:
+        for j in range(1, n1):
+            gt, it = stage_terms(problem, states[:, j - 1], states[:, j], g)
+            goal_sum = goal_sum + gt
+            info_sum = info_sum + it
+    else:
+        p = 1.0 / nz.prior_std**2
+        F = ca.DM.eye(2) * p
+        for j in range(1, n1):
+            if problem.normalize:
+                ell = nz.step_length
+                goal_sum = goal_sum + norm.progress(
+                    norm.casadi_distance(states[:, j - 1], g, ell), norm.casadi_distance(states[:, j], g, ell), ell
+                )
+            else:
+                goal_sum = goal_sum + (states[0, j] - g[0]) ** 2 + (states[1, j] - g[1]) ** 2
+            F = F + problem.casadi_information()(states[0:2, j])
+        val = metrics.trace_inverse(F[0, 0], 0.5 * (F[0, 1] + F[1, 0]), F[1, 1])
+        z = (val - nz.info_center) / nz.info_scale
+        info_sum = (h if problem.normalize else 1.0) * norm.casadi_squash(z, problem.squashed)
+    goal_t = problem.w_goal * goal_sum
+    obs_t = problem.w_obs * info_sum if problem.w_obs > 0 else ca.MX(0)
+    return goal_t + obs_t, {"goal": goal_t, "obs": obs_t}
+
+
+def horizon_cost(problem: GuidanceProblem, x0: Any, omegas: Any, goal: Any = None) -> tuple[Any, dict[str, Any]]:
+    """Return the cost of a symbolic yaw-rate sequence from a start pose (single shooting).
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        The formulation.
+    x0 : casadi.MX or array_like, shape (3,)
+        Start pose.
+    omegas : casadi.MX, shape (H,)
+        Yaw rates, rad/s.
+    goal : casadi.MX or array_like, shape (2,), optional
+        Goal; default the problem's.
+
+    Returns
+    -------
+    cost : casadi.MX
+        Scalar, equal to :meth:`GuidanceProblem.horizon_cost` to round-off.
+    terms : dict
+        Weighted ``"goal"`` and ``"obs"``.
+    """
+    import casadi as ca
+
+    x = x0 if isinstance(x0, (ca.MX, ca.SX)) else ca.DM(np.asarray(x0, dtype=float).reshape(3))
+    cols: list[Any] = [x]
+    for k in range(int(omegas.numel())):
+        x = problem.vehicle.casadi_step(x, omegas[k])
+        cols.append(x)
+    return path_cost(problem, ca.horzcat(*cols), goal)

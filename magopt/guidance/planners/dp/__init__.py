@@ -1,0 +1,64 @@
+"""Receding-horizon dynamic programming over a discrete yaw-rate set (the paper's DP planner).
+
+:class:`DPPlanner` returns the exact minimum of the problem's horizon cost
+(:meth:`magopt.guidance.problem.GuidanceProblem.path_cost`) over all ``|A|^H`` yaw-rate
+sequences drawn from the action set ``A`` — the paper's DP recursion
+``J*(x_k) = min_w [J(f(x_k, w)) + J*_{k+1}(x_{k+1})]`` evaluated on the full
+tree (no two sequences reach the same state, so the recursion *is* the tree).
+
+Searches (all exact):
+
+* ``"full"`` — every sequence, depth first in a compiled kernel. The unicycle
+  moves along its *current* heading, so the ``|A|`` children of a node share
+  their position: the map is evaluated once per node, the metric once per child.
+* ``"pruned"`` — branch and bound with an admissible bound: children are
+  visited best first, and a subtree is skipped when its cost so far plus a
+  lower bound on the rest cannot beat the best complete sequence. The bound
+  is exact for the goal term (the distance can shrink by at most one step
+  length per step) and, for the information term, the smallest value the
+  metric can take anywhere within reach of the node for each remaining stage,
+  from rigorous per-cell bounds of the map derivatives (Bernstein
+  coefficients of the bicubic pieces). It returns the same optimum as
+  ``"full"``. Pruning is strong when the goal term dominates and weak where
+  the information term is large and flat (the vehicle circling an informative
+  spot), where it can approach the full tree.
+* ``"auto"`` (default) — ``"full"`` up to 5^6 leaves, else ``"pruned"``.
+
+The ``"fisher"`` metric, whose value belongs to the whole path, is carried
+along the tree as accumulated information per node; its pruning bound adds, for
+every remaining reading, the largest ``|grad h|^2 / sigma^2`` in the reachable
+region (the bound is monotone in information).
+
+Belief modes: ``"mean"`` (the paper) plans from the belief mean;
+``"expected"`` minimises the cost averaged over ``samples`` poses drawn from
+the particle belief by weight (with this planner's ``rng``); feasibility is
+judged on the path from the mean, the samples' positions are clamped to the
+grid for evaluation.
+
+Hybrid rule (the paper's "switch it off when not worth it"): the summed
+information term rewards *being* in informative places, so at longer horizons
+the vehicle can find it worth circling there. Measured on ``lab`` (paper
+settings, 30 paired seeds, ``W_obs = 1.5`` vs 0): the trace reduction grows
+with the horizon, 14 % (H=3), 25 % (H=5), 38 % (H=8), but at H=8 only 20 %
+of runs reached the goal; with ``hybrid_cov_trace=0.01`` (m^2, half the
+paper's P0 trace) the reductions were 14 / 24 / 35 % with every run reaching
+the goal.
+
+Infeasible sequences (a predicted position outside
+:meth:`~magopt.guidance.problem.GuidanceProblem.inside`) are discarded; if none is
+feasible the plan has status ``INFEASIBLE`` and turns toward the centre of
+the map at the largest yaw rate available.
+
+Examples
+--------
+>>> import numpy as np, magopt as mo
+>>> prob = mo.GuidanceProblem(mo.maps.builtin("lab"), mo.Unicycle(), goal=(2.0, 2.5), horizon=5)
+>>> plan = DPPlanner(prob).plan(np.array([-2.0, 0.5, 0.0]))
+>>> plan.omega.shape, plan.states.shape, plan.status.name
+((5,), (6, 3), 'OPTIMAL')
+"""
+
+from magopt.guidance.planners.dp.bounds import cell_metric_lower_bounds
+from magopt.guidance.planners.dp.planner import BELIEF_MODES, SEARCHES, DPPlanner
+
+__all__ = ["BELIEF_MODES", "SEARCHES", "DPPlanner", "cell_metric_lower_bounds"]

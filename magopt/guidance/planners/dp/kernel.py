@@ -1,0 +1,263 @@
+"""The compiled exact search of the DP planner (depth first, optional branch and bound).
+
+One kernel, :func:`search`, serves both searches of
+:class:`~magopt.guidance.planners.dp.DPPlanner` (see the package notes). It
+uses the shared compiled pieces: the map's bicubic evaluation and cell
+locator (:mod:`magopt.maps._bicubic`), the map's inside rule
+(``in_valid_cell``, :meth:`MagneticMap.contains` for one point), the metric
+formula (:data:`magopt.guidance.metrics.metric_kernel`) and the unicycle step
+(:func:`magopt.guidance.planners.steering.unicycle_step`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from magopt.guidance.metrics import metric_kernel, trace_inverse_kernel
+from magopt.guidance.planners.steering import unicycle_step
+from magopt.maps._bicubic import eval_point, in_valid_cell, locate
+
+__all__ = ["search"]
+
+
+@numba.njit(cache=True, nogil=True)
+def search(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+    tab,
+    fb, gb, lookup,
+    starts, weights, actions, speed, dt, horizon,
+    goal, normalize, ell, tiny,
+    mid, eps, delta2, smooth, order, center, scale, w_goal, w_obs,
+    pruned, rem_info, squash, local_lb,
+    fisher, sig2inv, pinv, hfac, g2max,
+):
+    """Depth-first exact search; returns (best_idx, best_cost, best_goal, best_obs, nodes, leaves)."""
+    n_t = starts.shape[0]
+    n_a = actions.shape[0]
+    H = horizon
+    st = np.empty((H + 1, n_t, 3))
+    for t in range(n_t):
+        for c in range(3):
+            st[0, t, c] = starts[t, c]
+    cum = np.zeros(H + 1)
+    cumg = np.zeros(H + 1)
+    cumo = np.zeros(H + 1)
+    cs = np.empty((H, n_a))
+    csg = np.empty((H, n_a))
+    cso = np.empty((H, n_a))
+    order_ = np.empty((H, n_a), dtype=np.int64)
+    ptr = np.zeros(H, dtype=np.int64)
+    pos = np.empty((H + 1, n_t, 2))
+    dist = np.empty((H + 1, n_t))
+    derv = np.empty((n_t, 5))
+    path = np.zeros(H, dtype=np.int64)
+    best_idx = np.zeros(H, dtype=np.int64)
+    best = np.inf
+    best_g = np.inf
+    best_o = np.inf
+    nodes = 0
+    leaves = 0
+    tol = 1e-9
+    for t in range(n_t):
+        dx = starts[t, 0] - goal[0]
+        dy = starts[t, 1] - goal[1]
+        dist[0, t] = math.sqrt(dx * dx + dy * dy + tiny)
+    use_obs = w_obs > 0.0
+    masked = lookup[7]
+    fst = np.zeros((H + 1, n_t, 3))  # accumulated reading information per track (fisher)
+    trig = np.empty((n_t, 2))
+    cos_a = np.empty(n_a)
+    sin_a = np.empty(n_a)
+    for a in range(n_a):
+        cos_a[a] = math.cos(actions[a] * dt)
+        sin_a[a] = math.sin(actions[a] * dt)
+
+    k = 0
+    expand = True
+    while True:
+        if expand:
+            # children of the node at depth k share their positions
+            feasible = True
+            gsum = 0.0
+            for t in range(n_t):
+                th = st[k, t, 2]
+                # the children share the position: it depends on this node's heading only
+                px, py, _ = unicycle_step(st[k, t, 0], st[k, t, 1], th, 0.0, speed, dt)
+                pos[k + 1, t, 0] = px
+                pos[k + 1, t, 1] = py
+                dx = px - goal[0]
+                dy = py - goal[1]
+                dnew = math.sqrt(dx * dx + dy * dy + tiny)
+                dist[k + 1, t] = dnew
+                if t == 0:
+                    # inner bounds, then the map's own inside rule where it has masked cells
+                    feasible = px >= fb[0] and px <= fb[1] and py >= fb[2] and py <= fb[3]
+                    if feasible and masked:
+                        feasible = in_valid_cell(*lookup, px, py)  # type: ignore[call-arg]
+                trig[t, 0] = math.cos(th)
+                trig[t, 1] = math.sin(th)
+                if weights[t] > 0.0:
+                    if normalize:
+                        gsum += weights[t] * (dnew - dist[k, t]) / ell
+                    else:
+                        gsum += weights[t] * (dx * dx + dy * dy)
+                    if use_obs:
+                        qx = min(max(px, gb[0]), gb[1])
+                        qy = min(max(py, gb[2]), gb[3])
+                        r = eval_point(*tab, qx, qy)  # type: ignore[call-arg]
+                        derv[t, 0] = r[1]
+                        derv[t, 1] = r[2]
+                        derv[t, 2] = r[3]
+                        derv[t, 3] = r[4]
+                        derv[t, 4] = r[5]
+            nodes += 1
+            fish_o = 0.0
+            if fisher and use_obs:
+                for t in range(n_t):
+                    fst[k + 1, t, 0] = fst[k, t, 0] + derv[t, 0] * derv[t, 0] * sig2inv
+                    fst[k + 1, t, 1] = fst[k, t, 1] + derv[t, 0] * derv[t, 1] * sig2inv
+                    fst[k + 1, t, 2] = fst[k, t, 2] + derv[t, 1] * derv[t, 1] * sig2inv
+                    if k + 1 == H and weights[t] > 0.0:
+                        fa = fst[k + 1, t, 0] + pinv
+                        fo = fst[k + 1, t, 1]
+                        fd = fst[k + 1, t, 2] + pinv
+                        zz = (trace_inverse_kernel(fa, fo, fd) - center) / scale
+                        if squash:
+                            zz = math.tanh(zz)
+                        fish_o += weights[t] * hfac * zz
+            for a in range(n_a):
+                if not feasible:
+                    cs[k, a] = np.inf
+                    csg[k, a] = np.inf
+                    cso[k, a] = np.inf
+                    continue
+                osum = fish_o
+                if use_obs and not fisher:
+                    for t in range(n_t):
+                        if weights[t] <= 0.0:
+                            continue
+                        gx = derv[t, 0]
+                        gy = derv[t, 1]
+                        ga = gx * gx
+                        gbb = gx * gy
+                        gd = gy * gy
+                        if order >= 2:
+                            c = trig[t, 0] * cos_a[a] - trig[t, 1] * sin_a[a]
+                            s = trig[t, 1] * cos_a[a] + trig[t, 0] * sin_a[a]
+                            r0 = ell * (derv[t, 2] * c + derv[t, 3] * s)
+                            r1 = ell * (derv[t, 3] * c + derv[t, 4] * s)
+                            ga += r0 * r0
+                            gbb += r0 * r1
+                            gd += r1 * r1
+                        m = metric_kernel(ga, gbb, gd, mid, eps, delta2, smooth)
+                        zz = (m - center) / scale
+                        if squash:
+                            zz = math.tanh(zz)
+                        osum += weights[t] * zz
+                csg[k, a] = w_goal * gsum
+                cso[k, a] = w_obs * osum if use_obs else 0.0
+                cs[k, a] = csg[k, a] + cso[k, a]
+            if k + 1 == H:
+                # leaf level: no need to order, just take the best child
+                for a in range(n_a):
+                    c = cs[k, a]
+                    if c == np.inf:
+                        continue
+                    leaves += 1
+                    newcost = cum[k] + c
+                    if newcost < best:
+                        best = newcost
+                        best_g = cumg[k] + csg[k, a]
+                        best_o = cumo[k] + cso[k, a]
+                        for j in range(k):
+                            best_idx[j] = path[j]
+                        best_idx[k] = a
+                ptr[k] = n_a
+                expand = False
+                if k == 0:
+                    break
+                k -= 1
+                continue
+            # visit children best first (insertion sort, |A| is small)
+            for a in range(n_a):
+                order_[k, a] = a
+            for a in range(1, n_a):
+                v = order_[k, a]
+                j = a - 1
+                while j >= 0 and cs[k, order_[k, j]] > cs[k, v]:
+                    order_[k, j + 1] = order_[k, j]
+                    j -= 1
+                order_[k, j + 1] = v
+            ptr[k] = 0
+            expand = False
+
+        if ptr[k] >= n_a:
+            if k == 0:
+                break
+            k -= 1
+            continue
+        a = order_[k, ptr[k]]
+        ptr[k] += 1
+        c = cs[k, a]
+        if c == np.inf:
+            ptr[k] = n_a
+            continue
+        newcost = cum[k] + c
+        if pruned:
+            r = H - (k + 1)
+            lb = 0.0
+            for t in range(n_t):
+                if weights[t] <= 0.0:
+                    continue
+                dcur = dist[k + 1, t]
+                if normalize:
+                    dmin = max(dcur - r * ell, math.sqrt(tiny))
+                    lb += weights[t] * (dmin - dcur) / ell
+                else:
+                    for i in range(1, r + 1):
+                        dm = max(dcur - i * ell, 0.0)
+                        lb += weights[t] * dm * dm
+            lb = w_goal * lb
+            if use_obs and not fisher:
+                # stage j > k + 1 lies within (j - k - 1) steps of the child's (shared) position:
+                # local_lb[R, cell] sums the bounds of the next R stages around that cell
+                rr = H - (k + 1)
+                lloc = 0.0
+                for t in range(n_t):
+                    if weights[t] <= 0.0:
+                        continue
+                    ci = locate(tab[0], tab[2], tab[4][0], tab[5][0], pos[k + 1, t, 0])
+                    cj = locate(tab[1], tab[3], tab[4][1], tab[5][1], pos[k + 1, t, 1])
+                    lloc += weights[t] * local_lb[rr, ci, cj]
+                lb += w_obs * max(lloc, rem_info[k + 1])
+            elif use_obs:
+                # final information <= accumulated + r readings of at most g2max each (Loewner order)
+                lbo = 0.0
+                for t in range(n_t):
+                    if weights[t] <= 0.0:
+                        continue
+                    fa = fst[k + 1, t, 0] + pinv + r * g2max
+                    fo = fst[k + 1, t, 1]
+                    fd = fst[k + 1, t, 2] + pinv + r * g2max
+                    zz = (trace_inverse_kernel(fa, fo, fd) - center) / scale
+                    if squash:
+                        zz = math.tanh(zz)
+                    lbo += weights[t] * hfac * zz
+                lb += w_obs * lbo
+            if newcost + lb >= best + tol * (1.0 + abs(best)):
+                # siblings share the position, hence the bound, and come in increasing cost
+                ptr[k] = n_a
+                continue
+        path[k] = a
+        for t in range(n_t):
+            st[k + 1, t, 0] = pos[k + 1, t, 0]
+            st[k + 1, t, 1] = pos[k + 1, t, 1]
+            st[k + 1, t, 2] = st[k, t, 2] + actions[a] * dt
+        cum[k + 1] = newcost
+        cumg[k + 1] = cumg[k] + csg[k, a]
+        cumo[k + 1] = cumo[k] + cso[k, a]
+        k += 1
+        expand = True
+    return best_idx, best, best_g, best_o, nodes, leaves

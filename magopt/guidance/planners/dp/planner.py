@@ -1,0 +1,364 @@
+"""The :class:`DPPlanner` (see :mod:`magopt.guidance.planners.dp` for the method)."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from magopt import _validate
+from magopt.errors import InvalidInputError
+from magopt.estimation.belief import Belief, ParticleBelief, as_belief
+from magopt.guidance import metrics
+from magopt.guidance.normalization import distance_smoothing
+from magopt.guidance.planners import steering
+from magopt.guidance.planners.base import Plan, Planner, PlanStatus
+from magopt.guidance.planners.dp.bounds import cell_gradient_bounds, cell_metric_lower_bounds
+from magopt.guidance.planners.dp.kernel import search as _search
+from magopt.guidance.problem import GuidanceProblem
+from magopt.rng import RngLike, as_generator
+
+__all__ = ["BELIEF_MODES", "SEARCHES", "DPPlanner"]
+
+#: Allowed ``search`` values.
+SEARCHES: tuple[str, ...] = ("auto", "full", "pruned")
+#: Allowed ``belief_mode`` values.
+BELIEF_MODES: tuple[str, ...] = ("mean", "expected")
+
+_AUTO_FULL_LEAVES = 5**6
+
+
+
+
+class DPPlanner(Planner):
+    """Exact receding-horizon DP over a discrete yaw-rate set.
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        The formulation (map, vehicle, goal, weights, horizon, metric).
+    actions_deg : sequence of float
+        Yaw rates in deg/s (paper: ``[-45, -22, 0, 22, 45]``); distinct, finite.
+    search : {"auto", "full", "pruned"}
+        Exhaustive tree or exact branch and bound (see the module notes).
+    belief_mode : {"mean", "expected"}
+        Plan from the belief mean (paper) or minimise the cost averaged over
+        ``samples`` poses drawn from the particle belief.
+    samples : int
+        Number of belief samples ``K`` for ``"expected"`` (>= 1).
+    hybrid_cov_trace : float or None
+        Hybrid rule (the paper's "switch it off when not worth it"): when the
+        belief's position covariance trace (m^2) is below this, the
+        information term is switched off for this step.
+    hybrid_gain : float or None
+        Hybrid rule: when the information plan's predicted information term
+        (normalised, summed over the horizon) is better than the pure-goal
+        plan's by less than this, the pure-goal plan is used.
+    high_info_level : float
+        ``Plan.high_information`` is ``True`` when the standardised metric
+        (:meth:`GuidanceProblem.information_level`) at the next pose is at most
+        this (default -0.5: well inside the map's more informative half); the
+        simulator passes it to :meth:`Magnetometer.due` for the adaptive rate.
+    rng : numpy.random.Generator or int or None
+        Source of the belief samples (``"expected"`` only); see :meth:`reseed`.
+
+    Notes
+    -----
+    ``Plan.terms`` holds the weighted ``"goal"`` and ``"obs"`` terms (summing
+    to ``cost``); ``Plan.info`` holds ``dt``, ``nodes`` (expanded),
+    ``leaves`` (complete sequences evaluated), ``search``, ``belief_mode``,
+    ``info_active`` (hybrid), ``high_information``, ``information_level``
+    (the standardised metric at the next pose) and ``goal_distance`` (m).
+    """
+
+    def __init__(
+        self,
+        problem: GuidanceProblem,
+        actions_deg: Sequence[float] = (-45.0, -22.0, 0.0, 22.0, 45.0),
+        search: str = "auto",
+        belief_mode: str = "mean",
+        samples: int = 16,
+        hybrid_cov_trace: float | None = None,
+        hybrid_gain: float | None = None,
+        high_info_level: float = -0.5,
+        rng: RngLike = None,
+    ) -> None:
+        if not isinstance(problem, GuidanceProblem):
+            raise InvalidInputError(f"problem must be a GuidanceProblem, got {type(problem).__name__}")
+        try:
+            acts = np.asarray([float(a) for a in actions_deg], dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(f"actions_deg must be a sequence of numbers (deg/s), got {actions_deg!r}") from exc
+        if acts.size < 1 or not np.all(np.isfinite(acts)):
+            raise InvalidInputError(f"actions_deg must hold at least one finite yaw rate, got {actions_deg!r}")
+        if np.unique(acts).size != acts.size:
+            raise InvalidInputError(f"actions_deg must be distinct, got {actions_deg!r}")
+        self.problem = problem
+        self.actions_deg = tuple(float(a) for a in acts)
+        self.actions = np.ascontiguousarray(np.deg2rad(acts))
+        self.search = _validate.choice("search", search, SEARCHES)
+        self.belief_mode = _validate.choice("belief_mode", belief_mode, BELIEF_MODES)
+        self.samples = _validate.integer("samples", samples, minimum=1)
+        self.hybrid_cov_trace = _validate.nonneg("hybrid_cov_trace", hybrid_cov_trace, allow_none=True)
+        self.hybrid_gain = _validate.nonneg("hybrid_gain", hybrid_gain, allow_none=True)
+        self.high_info_level = _validate.finite("high_info_level", high_info_level)
+        self._rng = as_generator(rng)
+        self._cell_lb: NDArray[np.float64] | None = None
+        self._cell_g2: NDArray[np.float64] | None = None
+        self._static: tuple[Any, ...] | None = None
+        self._zeros = np.zeros(problem.horizon + 1)
+        self._no_local = np.full((problem.horizon + 1, 1, 1), -np.inf)
+        self._local: NDArray[np.float64] | None = None
+        self._w0: GuidanceProblem | None = None
+
+    # ------------------------------------------------------------------ options
+    @property
+    def effective_search(self) -> str:
+        """The search actually used: ``"full"`` or ``"pruned"``."""
+        if self.search == "auto":
+            return "full" if self.actions.size ** self.problem.horizon <= _AUTO_FULL_LEAVES else "pruned"
+        return self.search
+
+    def reseed(self, rng: RngLike) -> None:
+        """Replace the generator of the belief samples.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator or int or None
+            New source of randomness.
+        """
+        self._rng = as_generator(rng)
+
+    # ------------------------------------------------------------------ helpers
+    def _tracks(self, belief: Belief) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        mean = np.asarray(belief.mean, dtype=float)
+        if self.belief_mode == "mean":
+            return mean[None, :], np.ones(1)
+        if not isinstance(belief, ParticleBelief):
+            raise InvalidInputError(
+                f"belief_mode='expected' needs a ParticleBelief to sample from, got {type(belief).__name__}"
+            )
+        idx = self._rng.choice(belief.n, size=self.samples, replace=True, p=belief.weights)
+        starts = np.vstack([mean[None, :], belief.particles[idx]])
+        w = np.concatenate([[0.0], np.full(self.samples, 1.0 / self.samples)])
+        return starts, w
+
+    def _g2max(self, starts: NDArray[np.float64]) -> float:
+        """Upper bound of ``|grad h|^2 / sigma^2`` over the region reachable within the horizon, 1/m^2."""
+        prob = self.problem
+        if self._cell_g2 is None:
+            self._cell_g2 = cell_gradient_bounds(prob)
+        i0, i1, j0, j1 = self._box(starts, prob.horizon * prob.vehicle.step_length)
+        return float(np.max(self._cell_g2[i0 : i1 + 1, j0 : j1 + 1]))
+
+    def _box(self, starts: NDArray[np.float64], r: float) -> tuple[int, int, int, int]:
+        tab = self.problem.map.table
+        lo = starts[:, :2].min(axis=0)
+        hi = starts[:, :2].max(axis=0)
+        ncx = tab.bx.size - 1
+        ncy = tab.by.size - 1
+        i0 = int(np.clip(np.searchsorted(tab.bx, lo[0] - r, side="right") - 1, 0, ncx - 1))
+        i1 = int(np.clip(np.searchsorted(tab.bx, hi[0] + r, side="right") - 1, 0, ncx - 1))
+        j0 = int(np.clip(np.searchsorted(tab.by, lo[1] - r, side="right") - 1, 0, ncy - 1))
+        j1 = int(np.clip(np.searchsorted(tab.by, hi[1] + r, side="right") - 1, 0, ncy - 1))
+        return i0, i1, j0, j1
+
+    def _local_lb(self) -> NDArray[np.float64]:
+        """``L[R, i, j]``: lower bound of the next ``R`` normalised stage terms from anywhere in cell ``(i, j)``."""
+        if self._local is None:
+            from scipy.ndimage import minimum_filter
+
+            prob = self.problem
+            if self._cell_lb is None:
+                self._cell_lb = cell_metric_lower_bounds(prob)
+            tab = prob.map.table
+            nz = prob.normalization
+            H = prob.horizon
+            ell = prob.vehicle.step_length
+            wmin = float(min(np.min(np.diff(tab.bx)), np.min(np.diff(tab.by))))
+            out = np.zeros((H + 1, *self._cell_lb.shape))
+            for r in range(1, H + 1):
+                half = math.ceil(r * ell / wmin * (1 + 1e-9))  # cell offsets reachable within r steps
+                mf = minimum_filter(self._cell_lb, size=2 * half + 1, mode="nearest")
+                z = (mf - nz.info_center) / nz.info_scale
+                out[r] = out[r - 1] + (np.tanh(z) if prob.squashed else z)
+            self._local = np.ascontiguousarray(out)
+        return self._local
+
+    def _rem_info(self, starts: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Lower bounds of the remaining information term after depth k, shape (H + 1,)."""
+        prob = self.problem
+        if self._cell_lb is None:
+            self._cell_lb = cell_metric_lower_bounds(prob)
+        nz = prob.normalization
+        H = prob.horizon
+        ell = prob.vehicle.step_length
+        per = np.zeros(H + 1)  # per[j]: bound of stage j's normalised term
+        for j in range(1, H + 1):
+            i0, i1, j0, j1 = self._box(starts, j * ell)
+            mmin = float(np.min(self._cell_lb[i0 : i1 + 1, j0 : j1 + 1]))
+            z = (mmin - nz.info_center) / nz.info_scale
+            per[j] = math.tanh(z) if prob.squashed else z
+        rem = np.zeros(H + 1)
+        for k in range(H - 1, -1, -1):
+            rem[k] = rem[k + 1] + per[k + 1]
+        return rem
+
+    def _solve_kernel(
+        self, prob: GuidanceProblem, starts: NDArray[np.float64], w: NDArray[np.float64], goal: NDArray[np.float64],
+        pruned: bool,
+    ) -> tuple[NDArray[np.int64], float, float, float, int, int]:
+        if self._static is None:
+            m = prob.map
+            (fx0, fx1), (fy0, fy1) = prob.inner_bounds
+            (gx0, gx1), (gy0, gy1) = m.bounds
+            self._static = (
+                tuple(m.table.arrays),
+                np.array([fx0, fx1, fy0, fy1]),
+                np.array([gx0, gx1, gy0, gy1]),
+                tuple(m.cell_lookup.arrays),
+            )
+        nz = prob.normalization
+        fisher = not prob.stage_additive
+        mid = -1 if fisher else metrics.metric_id(prob.metric)
+        use_local = pruned and prob.w_obs > 0 and not fisher
+        rem = self._rem_info(starts) if use_local else self._zeros
+        local = self._local_lb() if use_local else self._no_local
+        g2max = self._g2max(starts) if (pruned and prob.w_obs > 0 and fisher) else 0.0
+        delta2, smooth = metrics.metric_constants(float(nz.eps))
+        res = _search(  # type: ignore[call-arg]
+            *self._static,
+            np.ascontiguousarray(starts, dtype=float), np.ascontiguousarray(w, dtype=float),
+            self.actions, float(prob.vehicle.speed), float(prob.vehicle.dt), int(prob.horizon),
+            np.ascontiguousarray(goal, dtype=float), bool(prob.normalize), float(nz.step_length),
+            float(distance_smoothing(nz.step_length)),
+            mid, float(nz.eps), delta2, smooth,
+            int(prob.lie_order), float(nz.info_center), float(nz.info_scale), float(prob.w_goal), float(prob.w_obs),
+            bool(pruned), rem, bool(prob.squashed), local,
+            bool(fisher), 1.0 / float(prob.sigma) ** 2, 1.0 / float(nz.prior_std) ** 2,
+            float(prob.horizon if prob.normalize else 1.0), float(g2max),
+        )
+        idx, best, bg, bo, nodes, leaves = res
+        return np.asarray(idx), float(best), float(bg), float(bo), int(nodes), int(leaves)
+
+    def _solve(
+        self, prob: GuidanceProblem, starts: NDArray[np.float64], w: NDArray[np.float64], goal: NDArray[np.float64]
+    ) -> tuple[NDArray[np.int64], float, float, float, int, int]:
+        search = self.effective_search
+        return self._solve_kernel(prob, starts, w, goal, pruned=(search == "pruned"))
+
+    def _goal_problem(self) -> GuidanceProblem:
+        if self._w0 is None:
+            # the same map statistics (they do not depend on the weights)
+            self._w0 = self.problem.with_weights(w_obs=0.0)
+        return self._w0
+
+    # --------------------------------------------------------------------- plan
+    def plan(self, belief: Belief | ArrayLike, goal: ArrayLike | None = None) -> Plan:
+        """Plan ``problem.horizon`` yaw rates from the belief.
+
+        Parameters
+        ----------
+        belief : Belief or array_like, shape (3,)
+            Current belief or pose ``[x, y, theta]`` (m, m, rad).
+        goal : array_like, shape (2,), optional
+            Goal override, metres.
+
+        Returns
+        -------
+        Plan
+            ``omega`` (H,) rad/s, ``states`` (H + 1, 3) predicted from the
+            mean; status ``OPTIMAL``, ``GOAL_REACHED`` (mean within the goal
+            radius; still a valid plan) or ``INFEASIBLE`` (turning back inside).
+        """
+        t0 = time.perf_counter()
+        prob = self.problem
+        g = prob.goal_for(goal)
+        bel = None if isinstance(belief, (np.ndarray, list, tuple)) else belief
+        if bel is not None and not isinstance(bel, Belief):
+            bel = None
+        if bel is None:
+            pose = np.asarray(belief, dtype=float).reshape(-1)
+            if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+                raise InvalidInputError(f"belief must be a Belief or a finite pose [x, y, theta], got {belief!r}")
+            bel = as_belief(pose) if self.belief_mode == "expected" else None
+        starts, w = self._tracks(bel) if bel is not None else (pose[None, :], np.ones(1))
+        mean = starts[0]
+        info_active = prob.w_obs > 0
+        if (
+            info_active
+            and self.hybrid_cov_trace is not None
+            and (bel is None or float(bel.cov_trace) < self.hybrid_cov_trace)
+        ):
+            info_active = False
+        solve_prob = prob if info_active else self._goal_problem()
+        idx, best, bg, bo, nodes, leaves = self._solve(solve_prob, starts, w, g)
+        if info_active and self.hybrid_gain is not None and math.isfinite(best):
+            gp = self._goal_problem()
+            gidx, gbest, gbg, _, gn, gl = self._solve(gp, starts, w, g)
+            nodes += gn
+            leaves += gl
+            if math.isfinite(gbest):
+                # information term (normalised sum) of the goal plan under the full problem
+                om_goal = self.actions[gidx]
+                go = self._weighted_obs(prob, starts, w, om_goal, g)
+                gain = (go - bo) / max(prob.w_obs, 1e-300)
+                if gain < self.hybrid_gain:
+                    info_active = False
+                    idx, best, bg, bo = gidx, gbg + go, gbg, go
+        veh = prob.vehicle
+        if math.isfinite(best):
+            omega = self.actions[idx]
+            status = PlanStatus.OPTIMAL
+            cost, terms = best, {"goal": bg, "obs": bo}
+        else:
+            omega = steering.turn_back(prob, mean, self.actions, prob.horizon)
+            status = PlanStatus.INFEASIBLE
+            cost, terms = math.inf, {}
+        states = veh.rollout(mean, omega)
+        d0 = float(np.hypot(*(mean[:2] - g)))
+        if d0 <= float(prob.goal_radius):  # type: ignore[arg-type]
+            status = PlanStatus.GOAL_REACHED
+        level = float(prob.information_level(states[1:2])[0])
+        return Plan(
+            omega=omega,
+            states=states,
+            cost=cost,
+            status=status,
+            terms=terms,
+            solve_time=time.perf_counter() - t0,
+            info={
+                "nodes": nodes,
+                "leaves": leaves,
+                "search": self.effective_search,
+                "belief_mode": self.belief_mode,
+                "info_active": bool(info_active),
+                "information_level": level,
+                "goal_distance": d0,
+            },
+            dt=veh.dt,
+            high_information=bool(level <= self.high_info_level),
+        )
+
+    def _weighted_obs(
+        self, prob: GuidanceProblem, starts: NDArray[np.float64], w: NDArray[np.float64], om: NDArray[np.float64],
+        goal: NDArray[np.float64],
+    ) -> float:
+        total = 0.0
+        for t in range(starts.shape[0]):
+            if w[t] <= 0:
+                continue
+            _, terms = prob.path_cost(prob.vehicle.rollout(starts[t], om)[None], goal, check_feasible=False)
+            total += w[t] * float(terms["obs"][0])
+        return total
+
+    def __repr__(self) -> str:
+        return (
+            f"DPPlanner(actions_deg={list(self.actions_deg)}, search={self.search!r}, "
+            f"belief_mode={self.belief_mode!r}, horizon={self.problem.horizon})"
+        )
+

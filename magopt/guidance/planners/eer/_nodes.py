@@ -1,0 +1,277 @@
+"""Belief nodes of the EER search: a grid or particle belief, moved along every arc before the reading.
+
+:class:`GridNode` moves each heading layer rigidly and convolves it with the
+arc's process noise; :class:`ParticleNode` moves each particle along the arc
+with its own heading. Both give a :class:`Pred` (the units, their predicted
+readings and likelihood widths) and, for a chosen arc and reading
+weights, the child node (see :mod:`magopt.guidance.planners.eer`, "Beliefs").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from magopt.errors import InvalidInputError
+from magopt.estimation.belief import Belief, ParticleBelief
+from magopt.estimation.grid_belief import GridBelief
+from magopt.estimation.likelihood import cell_reading_std
+from magopt.guidance.planners.eer.quadrature import hist_entropy, label_starts
+
+if TYPE_CHECKING:
+    from magopt.guidance.planners.eer._model import Setup
+    from magopt.guidance.planners.eer.arcs import Arcs
+
+__all__ = ["GridNode", "Node", "ParticleNode", "Pred", "node_from_belief", "particle_node"]
+
+_PAD = 4  # cells kept around a grid node's occupied cells (the arc's diffusion reaches 1-3)
+
+
+@dataclass
+class Pred:
+    """A node's belief moved along every arc (before the reading)."""
+
+    mass: NDArray[np.float64]  # (N,) prior of each unit (action independent)
+    starts: NDArray[np.int64]  # label boundaries of the units
+    pos0: NDArray[np.float64]  # (N, 2) unit positions before the motion
+    head0: NDArray[np.float64]  # (N,)
+    dx: NDArray[np.float64]  # (A, N) displacement
+    dy: NDArray[np.float64]
+    h: NDArray[np.float64]  # (A, N) predicted reading (NaN outside the map)
+    sig: NDArray[np.float64] | None = None  # (A, N) likelihood width per unit, nT (None: the reading noise)
+    extra: dict[str, NDArray[np.int64]] = field(default_factory=dict)
+
+    def likelihood(self, a: int, z: float, sigma: float) -> NDArray[np.float64]:
+        """Unnormalised posterior weights of the units for reading ``z`` after arc ``a``."""
+        sg = sigma if self.sig is None else self.sig[a]
+        r = (z - self.h[a]) / sg
+        with np.errstate(invalid="ignore"):
+            w = self.mass * np.exp(-0.5 * r * r) / sg
+        w[~np.isfinite(w)] = 0.0
+        return w
+
+    def most_probable(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Most probable position now ``(2,)`` and after each arc ``(A, 2)``: heaviest cell's mean."""
+        lm = np.add.reduceat(self.mass, self.starts[:-1])
+        k = int(np.argmax(lm))
+        sl = slice(int(self.starts[k]), int(self.starts[k + 1]))
+        w = self.mass[sl] / float(self.mass[sl].sum())
+        p0 = w @ self.pos0[sl]
+        return p0, p0[None, :] + np.column_stack([self.dx[:, sl] @ w, self.dy[:, sl] @ w])
+
+
+class Node:
+    """Common interface of grid and particle nodes."""
+
+    entropy: float
+    pose: NDArray[np.float64]  # mean pose (3,)
+
+    def predict(self, plan: Setup) -> Pred:  # pragma: no cover - interface
+        """Move the belief along every arc of ``plan`` and predict the readings."""
+        raise NotImplementedError
+
+    def child(self, pred: Pred, a: int, arcs: Arcs, weights: NDArray[np.float64]) -> Node:  # pragma: no cover
+        """Return the posterior node after arc ``a`` with unit weights ``weights`` (the reading's likelihood)."""
+        raise NotImplementedError
+
+
+def _mean_pose(pos: NDArray[np.float64], head: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float64]:
+    tot = float(w.sum())
+    th = math.atan2(float(w @ np.sin(head)), float(w @ np.cos(head)))
+    return np.array([float(w @ pos[:, 0]) / tot, float(w @ pos[:, 1]) / tot, th])
+
+
+class GridNode(Node):
+    """A grid belief: masses ``p`` (layers, ny, nx) on cell centres ``xc``, ``yc`` (m).
+
+    Each heading layer ``k`` has its own offset ``offsets[k]`` (m, the exact
+    rigid motion so far) and heading ``headings[k]`` (rad); ``cell`` is the
+    cell size ``(dx, dy)`` in metres. The window is cropped to the occupied
+    cells plus a margin for the arc's diffusion.
+    """
+
+    def __init__(
+        self,
+        p: NDArray[np.float64],
+        xc: NDArray[np.float64],
+        yc: NDArray[np.float64],
+        offsets: NDArray[np.float64],
+        headings: NDArray[np.float64],
+        cell: tuple[float, float],
+    ) -> None:
+        # crop the window to the occupied cells plus a margin for the arc's diffusion
+        occ_y = np.flatnonzero(p.any(axis=(0, 2)))
+        occ_x = np.flatnonzero(p.any(axis=(0, 1)))
+        j0, j1 = max(int(occ_y[0]) - _PAD, 0), min(int(occ_y[-1]) + _PAD + 1, p.shape[1])
+        i0, i1 = max(int(occ_x[0]) - _PAD, 0), min(int(occ_x[-1]) + _PAD + 1, p.shape[2])
+        p = p[:, j0:j1, i0:i1]
+        self.p = p
+        self.cell = cell
+        area = cell[0] * cell[1]
+        self.xc = xc[i0:i1]
+        self.yc = yc[j0:j1]
+        xc, yc = self.xc, self.yc
+        self.offsets = offsets
+        self.headings = headings
+        self.area = area
+        marg = p.sum(axis=0).ravel()
+        marg = marg[marg > 0]
+        marg = marg / marg.sum()
+        self.entropy = float(-np.sum(marg * (np.log(marg) - math.log(area))))
+        lm = p.sum(axis=(1, 2))
+        tot = float(lm.sum())
+        mx = float(np.sum(p.sum(axis=1) @ xc) + lm @ offsets[:, 0]) / tot
+        my = float(np.sum(p.sum(axis=2) @ yc) + lm @ offsets[:, 1]) / tot
+        self.pose = np.array([mx, my, math.atan2(float(lm @ np.sin(headings)), float(lm @ np.cos(headings)))])
+
+    def predict(self, plan: Setup) -> Pred:
+        """Move every layer rigidly along each arc, diffuse it and predict the readings (see :meth:`Node.predict`)."""
+        pc = self.p
+        for ax, ker in ((-1, plan.kernels[0]), (-2, plan.kernels[1])):
+            if ker.size > 1:
+                pc = ndimage.convolve1d(pc, ker, axis=ax, mode="constant", cval=0.0)
+        thr = plan.mass_floor * float(pc.max())
+        j, i, k = np.nonzero(np.transpose(pc, (1, 2, 0)) > thr)  # sorted by cell, then layer
+        nx = pc.shape[2]
+        mass = pc[k, j, i]
+        mass = mass / mass.sum()
+        lab = j * nx + i
+        pos0 = np.column_stack([self.xc[i] + self.offsets[k, 0], self.yc[j] + self.offsets[k, 1]])
+        s = plan.subcells
+        if s > 1:
+            # each cell read at s x s points spread uniformly over it (its mass shared equally)
+            u = (np.arange(s) + 0.5) / s - 0.5
+            sub = np.stack(np.meshgrid(u * self.cell[0], u * self.cell[1]), axis=-1).reshape(-1, 2)
+            pos0 = (pos0[:, None, :] + sub[None, :, :]).reshape(-1, 2)
+            mass = np.repeat(mass / (s * s), s * s)
+            k = np.repeat(k, s * s)
+            lab = np.repeat(lab, s * s)
+        starts = label_starts(lab)
+        head0 = self.headings[k]
+        # displacement per layer, gathered per unit
+        ddx, ddy = plan.arcs.displacement(self.headings)
+        dx, dy = ddx[:, k], ddy[:, k]
+        h, g = plan.read(pos0, head0, dx, dy, gradient=plan.cell_likelihood)
+        # cell-averaged likelihood: the reading anywhere in a (sub)cell, linearised map
+        sig = None if g is None else cell_reading_std(plan.sigma, g, (self.cell[0] / s, self.cell[1] / s))
+        return Pred(mass, starts, pos0, head0, dx, dy, h, sig, {"j": j, "i": i, "k": k[:: s * s]})
+
+    def child(self, pred: Pred, a: int, arcs: Arcs, weights: NDArray[np.float64]) -> Node:
+        """Return the posterior node after arc ``a`` (see :meth:`Node.child`)."""
+        j, i, k = pred.extra["j"], pred.extra["i"], pred.extra["k"]
+        p = np.zeros_like(self.p)
+        w = weights.reshape(j.size, -1).sum(axis=1)
+        p[k, j, i] = np.where(w >= 1e-300, w, 0.0)
+        ddx, ddy = arcs.displacement(self.headings)
+        off = self.offsets + np.column_stack([ddx[a], ddy[a]])
+        return GridNode(p, self.xc, self.yc, off, self.headings + arcs.turn[a], self.cell)
+
+
+class ParticleNode(Node):
+    """Weighted particles: positions ``pos`` (N, 2) m, headings ``head`` (N,) rad, weights ``w`` (N,).
+
+    The particles are sorted by histogram cell (boundaries ``starts``, cell
+    area ``area`` in m^2).
+    """
+
+    def __init__(
+        self,
+        pos: NDArray[np.float64],
+        head: NDArray[np.float64],
+        w: NDArray[np.float64],
+        starts: NDArray[np.int64],
+        area: float,
+    ) -> None:
+        self.pos = pos
+        self.head = head
+        self.w = w
+        self.starts = starts
+        self.area = area
+        self.entropy = hist_entropy(w, starts, area)
+        self.pose = _mean_pose(pos, head, w)
+
+    def predict(self, plan: Setup) -> Pred:
+        """Move every particle along each arc with its own heading and predict the readings."""
+        dx, dy = plan.arcs.displacement(self.head)
+        h, _ = plan.read(self.pos, self.head, dx, dy)
+        return Pred(self.w, self.starts, self.pos, self.head, dx, dy, h)
+
+    def child(self, pred: Pred, a: int, arcs: Arcs, weights: NDArray[np.float64]) -> Node:
+        """Return the posterior node after arc ``a`` (see :meth:`Node.child`)."""
+        pos = self.pos + np.column_stack([pred.dx[a], pred.dy[a]])
+        return ParticleNode(pos, self.head + arcs.turn[a], weights, self.starts, self.area)
+
+
+def node_from_belief(
+    belief: Belief, mode: str, cell: float, window: tuple[int, int], heading_bins: int | None
+) -> Node:
+    """Return the search's root node of a belief.
+
+    Parameters
+    ----------
+    belief : ParticleBelief or GridBelief
+        The belief.
+    mode : {"grid", "particles"}
+        What the expectation is computed on: a grid belief is used as is (or
+        turned into one particle per occupied cell), a particle belief is
+        binned onto ``window`` cells of side ``cell`` (or used as is).
+    cell : float
+        Histogram cell side, metres.
+    window : (int, int)
+        Cells ``(ny, nx)`` a particle belief is binned onto.
+    heading_bins : int or None
+        Heading layers when binning a particle belief.
+
+    Returns
+    -------
+    Node
+        A :class:`GridNode` or a :class:`ParticleNode`.
+    """
+    if isinstance(belief, GridBelief):
+        gb = belief
+        if mode == "particles":
+            return particle_node(gb.to_particles(), cell)
+        return GridNode(np.asarray(gb.prob), gb.x, gb.y, gb.offsets, gb.headings, gb.cell)
+    if not isinstance(belief, ParticleBelief):
+        raise InvalidInputError(f"belief must be a ParticleBelief or a GridBelief, got {type(belief).__name__}")
+    if mode == "particles":
+        return particle_node(belief, cell)
+    gb = GridBelief.from_particles(belief, cell, window, heading_bins=heading_bins)
+    return GridNode(np.asarray(gb.prob), gb.x, gb.y, gb.offsets, gb.headings, gb.cell)
+
+
+def particle_node(belief: ParticleBelief, cell: float) -> ParticleNode:
+    """Return the particle node of weighted particles, labelled by their cell of side ``cell`` (metres).
+
+    Parameters
+    ----------
+    belief : ParticleBelief
+        The particles (those of zero weight are dropped).
+    cell : float
+        Histogram cell side, metres.
+
+    Returns
+    -------
+    ParticleNode
+        The node, its particles sorted by cell.
+    """
+    w = belief.weights
+    keep = w > 0
+    parts = belief.particles[keep]
+    w = w[keep]
+    ij = np.floor(parts[:, :2] / cell).astype(np.int64)
+    ij -= ij.min(axis=0)
+    lab = ij[:, 1] * (int(ij[:, 0].max()) + 1) + ij[:, 0]
+    order = np.argsort(lab, kind="stable")
+    return ParticleNode(
+        parts[order, :2].copy(),
+        parts[order, 2].copy(),
+        w[order] / w.sum(),
+        label_starts(lab[order]),
+        cell * cell,
+    )

@@ -1,0 +1,395 @@
+"""The NLP of a guidance problem: multiple shooting in local coordinates, and its IPOPT solves.
+
+:class:`Transcription` builds the symbolic NLP once (start pose, goal and
+local map as parameters; see :mod:`magopt.guidance.planners.nlp` for the
+coordinates) and runs IPOPT on it; :class:`Context` holds one call's
+numbers, :class:`Solve` one solve's result.
+
+Examples
+--------
+>>> import magopt as mo
+>>> from magopt.guidance.planners.nlp.options import IpoptOptions
+>>> prob = mo.GuidanceProblem(mo.maps.builtin("lab"), mo.Unicycle(), goal=(2.0, 2.5), horizon=3)
+>>> tr = Transcription(prob, "sx", 0.785, None, IpoptOptions())
+>>> tr.H, tr.n_g
+(3, 9)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from magopt.guidance.metrics import MIN_EIG_SMOOTH, casadi_metric, metric_id, trace_inverse
+from magopt.guidance.planners.nlp.local_field import LocalField
+from magopt.guidance.planners.nlp.options import SUCCESS_STATUSES, IpoptOptions
+from magopt.guidance.problem import GuidanceProblem
+from magopt.maps._bicubic import locate_cells
+
+if TYPE_CHECKING:
+    import casadi
+
+__all__ = ["Context", "Solve", "Transcription", "sx_cost"]
+
+
+def _square_metric(obs: Any, name: str, eps: float) -> Any:
+    """Return a metric of ``O^T O`` for a square 2 x 2 ``O``, using ``det(O^T O) = det(O)^2``.
+
+    The same values as :func:`magopt.guidance.metrics.casadi_metric` (identities, not
+    approximations), but ``a d - b^2`` of a nearly singular Grammian loses
+    digits that IPOPT's derivatives and its derivative checker need (measured:
+    ``casadi_metric(O^T O)`` makes the checker flag 1-20 entries per metric at
+    12 random poses on the ``gaussian`` map, this form none).
+    """
+    import casadi as ca
+
+    a = obs[0, 0] ** 2 + obs[1, 0] ** 2
+    d = obs[0, 1] ** 2 + obs[1, 1] ** 2
+    b = obs[0, 0] * obs[0, 1] + obs[1, 0] * obs[1, 1]
+    det = (obs[0, 0] * obs[1, 1] - obs[0, 1] * obs[1, 0]) ** 2
+    delta2 = math.sqrt(eps)
+    mid = metric_id(name)
+    if mid == 0:
+        return 1.0 / (det + eps)
+    if mid == 1:
+        return -ca.log(det + eps)
+    if mid == 2:
+        return (a + d + 2.0 * delta2) / (det + delta2 * (a + d) + eps)
+    # lambda_min = t/2 - r with r = sqrt(((a - d)/2)^2 + b^2 + s); (t/2 - r)(t/2 + r) = det - s
+    s = (MIN_EIG_SMOOTH * delta2) ** 2
+    r = ca.sqrt((0.5 * (a - d)) ** 2 + b * b + s)
+    lam = (det - s) / (0.5 * (a + d) + r)
+    return -ca.log(lam + delta2)
+
+
+def sx_cost(problem: GuidanceProblem, fields: Sequence[LocalField], S: Any, goal: Any, Ps: Sequence[Any]) -> Any:
+    """Horizon cost on NLP coordinates (SX), the formulas of :meth:`GuidanceProblem.path_cost`.
+
+    ``fields[j - 1]`` with parameters ``Ps[j - 1]`` is the map around stage ``j``.
+    """
+    import casadi as ca
+
+    nz = problem.normalization
+    ell = nz.step_length
+    n1 = int(S.shape[1])
+    h = n1 - 1
+    funcs: dict[tuple[int, int], casadi.Function] = {}
+
+    def stage_function(f: LocalField) -> casadi.Function:
+        fn = funcs.get(f.shape)
+        if fn is not None:
+            return fn
+        xi = ca.SX.sym("xi", 2)
+        P = ca.SX.sym("P", f.n_params)
+        g_xi = ca.gradient(f.symbolic(xi, P), xi)
+        grad = g_xi / ell  # nT/m
+        if problem.stage_additive:
+            th = ca.SX.sym("theta")
+            rows = [grad.T]
+            if int(problem.lie_order) >= 2:
+                H_xi = ca.jacobian(g_xi, xi)
+                # l * Hessian(m) * [cos, sin] with Hessian(m) = H_xi / l^2
+                rows.append((ca.mtimes(H_xi, ca.vertcat(ca.cos(th), ca.sin(th))) / ell).T)
+            obs = ca.vertcat(*rows)
+            if len(rows) == 2:
+                val = _square_metric(obs, problem.metric, nz.eps)
+            else:
+                val = casadi_metric(ca.mtimes(obs.T, obs), problem.metric, nz.eps)
+            fn = ca.Function("metric", [xi, th, P], [val])
+        else:
+            fn = ca.Function("info", [xi, P], [ca.mtimes(grad, grad.T) / float(problem.sigma) ** 2])
+        funcs[f.shape] = fn
+        return fn
+
+    def dist(j: int) -> Any:
+        return ca.sqrt((S[0, j] - goal[0]) ** 2 + (S[1, j] - goal[1]) ** 2 + 1e-12)
+
+    if problem.normalize:
+        goal_sum = dist(h) - dist(0)
+    else:
+        goal_sum = 0
+        for j in range(1, n1):
+            goal_sum = goal_sum + ell**2 * ((S[0, j] - goal[0]) ** 2 + (S[1, j] - goal[1]) ** 2)
+    cost = problem.w_goal * goal_sum
+    if problem.w_obs > 0:
+        if problem.stage_additive:
+            info_sum = 0
+            for j in range(1, n1):
+                val = stage_function(fields[j - 1])(S[0:2, j], S[2, j], Ps[j - 1])
+                info_sum = info_sum + problem.casadi_squash((val - nz.info_center) / nz.info_scale)
+        else:
+            F = ca.SX.eye(2) / nz.prior_std**2
+            for j in range(1, n1):
+                F = F + stage_function(fields[j - 1])(S[0:2, j], Ps[j - 1])
+            val = trace_inverse(F[0, 0], 0.5 * (F[0, 1] + F[1, 0]), F[1, 1])
+            info_sum = (h if problem.normalize else 1.0) * problem.casadi_squash(
+                (val - nz.info_center) / nz.info_scale
+            )
+        cost = cost + problem.w_obs * info_sum
+    return cost
+
+
+@dataclass(frozen=True)
+class Solve:
+    """One IPOPT solve."""
+
+    phi: NDArray[np.float64]
+    w: NDArray[np.float64]
+    lam_x: NDArray[np.float64]
+    lam_g: NDArray[np.float64]
+    status: str
+    iterations: int
+    objective: float
+    wall: float
+
+    @property
+    def success(self) -> bool:
+        """Whether IPOPT reported a solve and the point is finite."""
+        return self.status in SUCCESS_STATUSES and bool(np.all(np.isfinite(self.w)))
+
+
+@dataclass(frozen=True)
+class Context:
+    """Numeric data of one planning call."""
+
+    p: NDArray[np.float64]
+    lbx: NDArray[np.float64]
+    ubx: NDArray[np.float64]
+    lbg: NDArray[np.float64]
+    ubg: NDArray[np.float64]
+
+
+class Transcription:
+    """The multiple-shooting NLP of a problem (symbolic, built once) and its IPOPT solvers."""
+
+    def __init__(
+        self, problem: GuidanceProblem, backend: str, phi_max: float, dphi_max: float | None, ipopt: IpoptOptions
+    ) -> None:
+        import casadi as ca
+
+        self.problem = problem
+        self.backend = backend
+        self.phi_max = phi_max
+        self.dphi_max = dphi_max
+        self.ipopt = ipopt
+        H = int(problem.horizon)
+        self.H = H
+        ell = problem.vehicle.step_length
+        self.ell = ell
+        sym: Any = ca.SX if backend == "sx" else ca.MX
+        phi = sym.sym("phi", H)
+        Xi = sym.sym("X", 3, H)
+        head = sym.sym("p", 6)  # origin x, origin y (m), theta0 (rad), goal (NLP coords), previous turn (rad)
+        # stage j's window covers every position j steps can reach (a constraint violation of 1e-8
+        # past the window's edge changes the C^2 spline's value by (1e-8)^3 times its third-derivative jump)
+        self.fields: list[LocalField] = (
+            [LocalField(problem.map.table, j * ell) for j in range(1, H + 1)]
+            if backend == "sx"
+            else []
+        )
+        Ps = [sym.sym(f"field{j + 1}", f.n_params) for j, f in enumerate(self.fields)]
+        params = ca.vertcat(head, *Ps)
+        x0 = ca.vertcat(0, 0, head[2])
+        cols = [x0]
+        dyn = []
+        prev = x0
+        for k in range(H):
+            nxt = ca.vertcat(prev[0] + ca.cos(prev[2]), prev[1] + ca.sin(prev[2]), prev[2] + phi[k])
+            dyn.append(Xi[:, k] - nxt)
+            prev = Xi[:, k]
+            cols.append(prev)
+        S = ca.horzcat(*cols)
+        goal = head[3:5]
+        if backend == "sx":
+            cost = sx_cost(problem, self.fields, S, goal, Ps)
+        else:
+            S_abs = ca.vertcat(head[0] + ell * S[0, :], head[1] + ell * S[1, :], S[2, :])
+            cost, _ = problem.casadi_path_cost(S_abs, head[0:2] + ell * goal)
+        g = [ca.vertcat(*dyn)]
+        if dphi_max is not None:
+            g.append(phi[0] - head[5])
+            if H > 1:
+                g.append(phi[1:] - phi[:-1])
+        self.n_dyn = 3 * H
+        self.nlp = {"x": ca.vertcat(phi, ca.vec(Xi)), "p": params, "f": cost, "g": ca.vertcat(*g)}
+        self.n_g = int(self.nlp["g"].numel())
+        tab = problem.map.table
+        self._breaks = (np.asarray(tab.bx, dtype=float), np.asarray(tab.by, dtype=float))
+        self._reaches = np.array([f.reach for f in self.fields], dtype=float)
+        # bound templates: turns, then [x, y, theta] per stage (positions set per call, heading free)
+        self._lbx = np.concatenate([np.full(H, -phi_max), np.full(3 * H, -np.inf)])
+        self._ubx = np.concatenate([np.full(H, phi_max), np.full(3 * H, np.inf)])
+        self._solvers: dict[bool, casadi.Function] = {}
+        self.solver(False)
+
+    def solver(self, warm: bool) -> casadi.Function:
+        """Return the IPOPT solver (cold or warm-start options), built on first use."""
+        s = self._solvers.get(warm)
+        if s is None:
+            import casadi as ca
+
+            s = ca.nlpsol("nlp_warm" if warm else "nlp", "ipopt", self.nlp, self.ipopt.casadi_options(warm))
+            self._solvers[warm] = s
+        return s
+
+    def context(self, pose: NDArray[np.float64], goal: NDArray[np.float64], phi_prev: float | None) -> Context:
+        """Parameters and bounds of the NLP for one planning call.
+
+        Parameters
+        ----------
+        pose : ndarray, shape (3,)
+            Planning pose ``[x, y, theta]``, m and rad (the origin of the NLP coordinates).
+        goal : ndarray, shape (2,)
+            Goal, metres.
+        phi_prev : float or None
+            First turn of the previous plan, rad (bounds the first rate change), or ``None``.
+
+        Returns
+        -------
+        Context
+            Parameter vector and the variable and constraint bounds.
+        """
+        prob = self.problem
+        H = self.H
+        ell = self.ell
+        o = pose[:2]
+        head = np.array([o[0], o[1], pose[2], (goal[0] - o[0]) / ell, (goal[1] - o[1]) / ell,
+                         0.0 if phi_prev is None else phi_prev])
+        # every stage's window from one cell search per axis
+        ci = locate_cells(self._breaks[0], o[0] - self._reaches)
+        cj = locate_cells(self._breaks[1], o[1] - self._reaches)
+        blocks = [f.parameters(o, o, ell, (ci[k], cj[k])) for k, f in enumerate(self.fields)]
+        p = np.concatenate([head, *blocks])
+        (xa, xb), (ya, yb) = prob.inner_bounds
+        lo = np.array([(xa - o[0]) / ell, (ya - o[1]) / ell])
+        hi = np.array([(xb - o[0]) / ell, (yb - o[1]) / ell])
+        # stay clear of the bounds by more than IPOPT's bound relaxation and the constraint tolerance
+        lo = lo + 1e-6 * np.maximum(1.0, np.abs(lo))
+        hi = hi - 1e-6 * np.maximum(1.0, np.abs(hi))
+        lbx = self._lbx.copy()
+        ubx = self._ubx.copy()
+        lbx[H::3], lbx[H + 1 :: 3] = lo[0], lo[1]
+        ubx[H::3], ubx[H + 1 :: 3] = hi[0], hi[1]
+        lbg = np.zeros(self.n_g)
+        ubg = np.zeros(self.n_g)
+        if self.dphi_max is not None:
+            lbg[self.n_dyn :] = -self.dphi_max
+            ubg[self.n_dyn :] = self.dphi_max
+            if phi_prev is None:
+                lbg[self.n_dyn] = -np.inf
+                ubg[self.n_dyn] = np.inf
+        return Context(p, lbx, ubx, lbg, ubg)
+
+    def guess(self, pose: NDArray[np.float64], phi: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Primal point from turns: the states rolled out from the planning pose."""
+        th = pose[2] + np.concatenate([[0.0], np.cumsum(phi)])
+        xs = np.cumsum(np.cos(th[:-1]))
+        ys = np.cumsum(np.sin(th[:-1]))
+        X = np.stack([xs, ys, th[1:]], axis=0)
+        return np.concatenate([phi, X.ravel(order="F")])
+
+    def shift(self, s: Solve) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Shift a solution's turns and multipliers by one step (the last one repeated)."""
+        H = self.H
+
+        def sh(a: NDArray[np.float64]) -> NDArray[np.float64]:
+            return np.concatenate([a[1:], a[-1:]]) if a.size > 1 else a.copy()
+
+        def sh_cols(a: NDArray[np.float64], rows: int) -> NDArray[np.float64]:
+            m = a.reshape(rows, -1, order="F")
+            return np.concatenate([m[:, 1:], m[:, -1:]], axis=1).ravel(order="F")
+
+        phi = sh(s.phi)
+        lam_x = np.concatenate([sh(s.lam_x[:H]), sh_cols(s.lam_x[H:], 3)])
+        lam_g = sh_cols(s.lam_g[: self.n_dyn], 3)
+        if self.dphi_max is not None:
+            lam_g = np.concatenate([lam_g, sh(s.lam_g[self.n_dyn :])])
+        return phi, lam_x, lam_g
+
+    def pin_kink(
+        self, ctx: Context, pose: NDArray[np.float64], w: NDArray[np.float64], reach: float
+    ) -> Context | None:
+        """Pin the position coordinate of ``w`` closest to a cell edge (within ``reach`` cells) onto it.
+
+        The cost has a kink across every cell edge of the map's spline (its
+        second derivatives are only continuous), and a Newton method cycles
+        when the optimum sits on one; on the edge the problem is smooth again.
+        Returns the context with that coordinate's bounds set to the edge, or
+        ``None`` when no free coordinate is that close.
+        """
+        H = self.H
+        X = w[H:].reshape(3, H, order="F")
+        best: tuple[float, int, float] | None = None
+        for ax in (0, 1):
+            b = self._breaks[ax]
+            pos = pose[ax] + self.ell * X[ax]
+            k = locate_cells(b, pos)
+            left = b[k]
+            right = b[k + 1]
+            near = np.where(pos - left < right - pos, left, right)
+            rel = np.abs(pos - near) / (right - left)
+            for j in range(H):
+                idx = H + 3 * j + ax
+                val = (near[j] - pose[ax]) / self.ell
+                if ctx.lbx[idx] == ctx.ubx[idx] or not (ctx.lbx[idx] < val < ctx.ubx[idx]):
+                    continue
+                if rel[j] <= reach and (best is None or rel[j] < best[0]):
+                    best = (float(rel[j]), idx, float(val))
+        if best is None:
+            return None
+        lbx = ctx.lbx.copy()
+        ubx = ctx.ubx.copy()
+        lbx[best[1]] = ubx[best[1]] = best[2]
+        return Context(ctx.p, lbx, ubx, ctx.lbg, ctx.ubg)
+
+    def solve(
+        self, ctx: Context, w0: NDArray[np.float64], lam_x0: NDArray[np.float64] | None = None,
+        lam_g0: NDArray[np.float64] | None = None,
+    ) -> Solve:
+        """Solve from the primal point ``w0`` (warm with multipliers ``lam_x0``, ``lam_g0``); never raises.
+
+        Parameters
+        ----------
+        ctx : Context
+            Parameters and bounds.
+        w0 : ndarray, shape (4 H,)
+            Primal start: turns (rad), then ``[xi_x, xi_y, theta]`` per stage.
+        lam_x0, lam_g0 : ndarray, optional
+            Bound and constraint multipliers of a warm start.
+
+        Returns
+        -------
+        Solve
+            The solution (NaN with an ``"Exception: ..."`` status when CasADi raised).
+        """
+        warm = lam_x0 is not None and lam_g0 is not None
+        solver = self.solver(warm)
+        args: dict[str, Any] = {"x0": w0, "p": ctx.p, "lbx": ctx.lbx, "ubx": ctx.ubx, "lbg": ctx.lbg, "ubg": ctx.ubg}
+        if warm:
+            args["lam_x0"] = lam_x0
+            args["lam_g0"] = lam_g0
+        t0 = time.perf_counter()
+        try:
+            sol = solver(**args)
+            stats = solver.stats()
+            status = str(stats.get("return_status", "unknown"))
+            iters = int(stats.get("iter_count", 0))
+            w = np.asarray(sol["x"], dtype=float).ravel()
+            lam_x = np.asarray(sol["lam_x"], dtype=float).ravel()
+            lam_g = np.asarray(sol["lam_g"], dtype=float).ravel()
+            f = float(sol["f"])
+        except Exception as exc:  # a solver failure is a status, never an exception
+            status = f"Exception: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+            iters = 0
+            w = np.full(w0.size, np.nan)
+            lam_x = np.zeros(w0.size)
+            lam_g = np.zeros(self.n_g)
+            f = math.nan
+        wall = time.perf_counter() - t0
+        return Solve(w[: self.H].copy(), w, lam_x, lam_g, status, iters, f, wall)

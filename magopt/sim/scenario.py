@@ -1,0 +1,371 @@
+"""A mission as one value: map, start, goal, weights, vehicle, filter and run settings.
+
+:class:`Scenario` is the one way the command line, sweeps, the DP-vs-NLP
+benchmark and the demo build a closed-loop mission. Settings left at ``None``
+take the map-scaled defaults, so a mission means the same on any map:
+
+* start and goal: the built-in maps' standard missions (:data:`MISSIONS`;
+  ``lab`` is the paper's hardware run from (-2, 0.5) to (2, 2.5)); on any
+  other map from 15 % to 85 % of the diagonal, heading toward the goal
+  (:func:`default_mission`);
+* speed: one fifth of a map cell per step (0.05 m/s on the 0.25 m lab grid),
+  position noise one fifth of the step;
+* initial filter spread: 0.4 cells in x and y (the paper's 0.1 m on the lab), 2 degrees in heading;
+* steps: three times the straight-line steps to the goal, plus 10.
+
+Everything is SI (metres, seconds, radians); the only angle in degrees is
+``actions_deg``, handed unchanged to the planners' keyword of that name.
+
+Examples
+--------
+>>> from magopt.sim import Scenario
+>>> sc = Scenario.from_map("lab", w_obs=1.5, particles=200, steps=20)
+>>> sc.start_pose.tolist(), sc.goal_xy.tolist(), sc.vehicle.speed
+([-2.0, 0.5, 0.0], [2.0, 2.5], 0.05)
+>>> run = sc.run("goal")
+>>> run.steps, run.meta["w_obs"]
+(20, 1.5)
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from magopt import _validate as v
+from magopt.errors import InvalidInputError
+from magopt.estimation.filtering import Filter
+from magopt.estimation.particle_filter import ParticleFilter
+from magopt.estimation.vehicle import Unicycle
+from magopt.guidance.planners import make_planner, rate_options
+from magopt.guidance.planners.base import Planner
+from magopt.guidance.problem import GuidanceProblem
+from magopt.maps.builtin import names as builtin_names
+from magopt.maps.builtin import resolve
+from magopt.maps.grid import MagneticMap
+from magopt.rng import RngLike
+from magopt.sim.closed_loop import Run, simulate
+
+__all__ = ["MISSIONS", "Scenario", "default_mission", "map_scale"]
+
+#: Start pose ``(x, y, theta)`` (m, m, rad) and goal ``(x, y)`` (m) of the built-in maps' standard missions.
+MISSIONS: dict[str, tuple[tuple[float, float, float], tuple[float, float]]] = {
+    # the paper's hardware run: from near (-2, 0.5) to (2, 2.5)
+    "lab": ((-2.0, 0.5, 0.0), (2.0, 2.5)),
+    # the paper's virtual scenario: past a single source at the origin
+    "gaussian": ((-4.0, -4.0, math.radians(45.0)), (4.0, 4.0)),
+}
+
+#: The paper's lab grid spacing, m: the unit of :func:`map_scale`.
+_LAB_SPACING = 0.25
+
+
+def map_scale(m: MagneticMap) -> float:
+    """Map scale relative to the paper's 0.25 m lab grid.
+
+    Parameters
+    ----------
+    m : MagneticMap
+        The map.
+
+    Returns
+    -------
+    float
+        ``max(m.spacing) / 0.25`` (1.0 on the lab map).
+    """
+    return max(m.spacing) / _LAB_SPACING
+
+
+def default_mission(m: MagneticMap, name: str | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Default start pose and goal for a map.
+
+    Built-in maps have a standard mission (:data:`MISSIONS`); any other map
+    goes from 15 % to 85 % of its extent along the diagonal, heading toward the goal.
+
+    Parameters
+    ----------
+    m : MagneticMap
+        The map.
+    name : str, optional
+        Built-in name, if any.
+
+    Returns
+    -------
+    start : ndarray, shape (3,)
+        ``[x, y, theta]`` in metres and radians.
+    goal : ndarray, shape (2,)
+        Metres.
+    """
+    if name in MISSIONS:
+        start, goal = MISSIONS[name]
+        return np.array(start, dtype=float), np.array(goal, dtype=float)
+    (x0, x1), (y0, y1) = m.bounds
+    s = np.array([x0 + 0.15 * (x1 - x0), y0 + 0.15 * (y1 - y0)])
+    g = np.array([x0 + 0.85 * (x1 - x0), y0 + 0.85 * (y1 - y0)])
+    th = math.atan2(g[1] - s[1], g[0] - s[0])
+    return np.array([s[0], s[1], th]), g
+
+
+def _floats(name: str, value: Any, n: int, *, low: float | None = None) -> tuple[float, ...] | None:
+    arr = v.vector(name, value, n, low=low, allow_none=True)
+    return None if arr is None else tuple(float(x) for x in arr)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One closed-loop mission (validated, frozen; SI units).
+
+    Build it with :meth:`from_map` (a built-in name, a map file or a
+    :class:`~magopt.maps.grid.MagneticMap`), then ask it for the
+    :meth:`problem`, a :meth:`planner` or a :meth:`particle_filter`, or
+    :meth:`run` a closed loop. ``None`` means the map-scaled default (module notes).
+
+    Parameters
+    ----------
+    map : MagneticMap
+        The prior map (also the truth the simulated magnetometer reads).
+    map_name : str, optional
+        The map's built-in name (selects its standard mission), if any.
+    start : tuple of 3 float, optional
+        True start pose ``(x, y, theta)``, m, m, rad; must be inside the map.
+    goal : tuple of 2 float, optional
+        Goal ``(x, y)``, m.
+    w_goal, w_obs : float
+        Weights of the goal and information terms (>= 0).
+    horizon : int
+        Planning horizon, steps (>= 1).
+    metric : str
+        Information metric (:data:`magopt.guidance.problem.METRICS`).
+    sigma : float
+        Magnetometer noise standard deviation, nT (> 0), of the truth sensor and the filter.
+    speed : float, optional
+        Vehicle speed, m/s (> 0).
+    dt : float
+        Step length, s (> 0).
+    sigma_xy : float, optional
+        Position process noise per step, m (>= 0).
+    sigma_theta : float
+        Heading process noise per step, rad (>= 0); default 1 degree.
+    p0_std : tuple of 3 float, optional
+        Initial filter standard deviations ``(sx, sy, stheta)``, m, m, rad (>= 0).
+    particles : int
+        Particle-filter size (>= 1).
+    steps : int, optional
+        Maximum steps of a run (>= 1).
+    seed : int
+        Seed of :meth:`run` when no ``rng`` is given (>= 0).
+    actions_deg : tuple of float, optional
+        Discrete yaw rates, deg/s, of the planners built by :meth:`planner`
+        (for ``goal`` and ``nlp`` the largest magnitude bounds the rate).
+    """
+
+    map: MagneticMap
+    map_name: str | None = None
+    start: tuple[float, float, float] | None = None
+    goal: tuple[float, float] | None = None
+    w_goal: float = 1.0
+    w_obs: float = 1.5
+    horizon: int = 5
+    metric: str = "neg_logdet"
+    sigma: float = 100.0
+    speed: float | None = None
+    dt: float = 1.0
+    sigma_xy: float | None = None
+    sigma_theta: float = math.radians(1.0)
+    p0_std: tuple[float, float, float] | None = None
+    particles: int = 1000
+    steps: int | None = None
+    seed: int = 0
+    actions_deg: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        if not isinstance(self.map, MagneticMap):
+            raise InvalidInputError(f"map must be a MagneticMap (see Scenario.from_map), got {type(self.map).__name__}")
+        if self.map_name is not None and not isinstance(self.map_name, str):
+            raise InvalidInputError(f"map_name must be a string or None, got {self.map_name!r}")
+        set_(self, "start", _floats("start (x, y in m, theta in rad)", self.start, 3))
+        set_(self, "goal", _floats("goal (x, y in m)", self.goal, 2))
+        set_(self, "speed", v.positive("speed (m/s)", self.speed, allow_none=True))
+        set_(self, "sigma_xy", v.nonneg("sigma_xy (m)", self.sigma_xy, allow_none=True))
+        set_(self, "p0_std", _floats("p0_std (m, m, rad)", self.p0_std, 3, low=0.0))
+        set_(self, "particles", v.integer("particles", self.particles, 1))
+        set_(self, "steps", v.integer("steps", self.steps, 1, allow_none=True))
+        set_(self, "seed", v.integer("seed", self.seed, 0))
+        if self.actions_deg is not None:
+            acts = tuple(v.finite("actions_deg", a) for a in np.asarray(self.actions_deg, dtype=object).reshape(-1))
+            if not acts:
+                raise InvalidInputError("actions_deg must hold at least one yaw rate (deg/s)")
+            set_(self, "actions_deg", acts)
+        # the vehicle and the problem check their own settings (weights, horizon, metric, sigma, dt, ...)
+        start, goal = default_mission(self.map, self.map_name)
+        if self.start is not None:
+            start = np.array(self.start, dtype=float)
+        if self.goal is not None:
+            goal = np.array(self.goal, dtype=float)
+        speed = 0.05 * self.scale if self.speed is None else self.speed
+        sigma_xy = 0.2 * speed * self.dt if self.sigma_xy is None else self.sigma_xy
+        veh = Unicycle(speed=speed, dt=self.dt, sigma_xy=sigma_xy, sigma_theta=self.sigma_theta)
+        prob = GuidanceProblem(
+            self.map, veh, goal=goal, w_goal=self.w_goal, w_obs=self.w_obs, horizon=self.horizon,
+            metric=self.metric, sigma=self.sigma,
+        )
+        if not bool(self.map.contains(start[None, :2])[0]):
+            raise InvalidInputError(f"start {start[:2].tolist()} is outside the map {self.map.bounds}")
+        set_(self, "_start_pose", start)
+        set_(self, "_problem", prob)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_map(cls, source: str | os.PathLike[str] | MagneticMap, **settings: Any) -> Scenario:
+        """Build a scenario on a built-in map, a map file or a map.
+
+        Parameters
+        ----------
+        source : str or PathLike or MagneticMap
+            A built-in name (:func:`magopt.maps.names`; its standard mission is
+            the default), a map file (``.nc``, ``.csv``, ``.npz``), or a map.
+        **settings
+            Further fields of :class:`Scenario`.
+
+        Returns
+        -------
+        Scenario
+            The scenario.
+        """
+        if isinstance(source, MagneticMap):
+            return cls(source, **settings)
+        name = source if isinstance(source, str) and source in builtin_names() else None
+        return cls(resolve(source if isinstance(source, str) else Path(source)), map_name=name, **settings)
+
+    # ------------------------------------------------------------------ resolved settings
+    @property
+    def scale(self) -> float:
+        """Map scale relative to the paper's 0.25 m lab grid (:func:`map_scale`)."""
+        return map_scale(self.map)
+
+    @property
+    def start_pose(self) -> NDArray[np.float64]:
+        """True start pose ``[x, y, theta]``, shape (3,), m, m, rad (a copy)."""
+        return np.array(self._start_pose)  # type: ignore[attr-defined]
+
+    @property
+    def goal_xy(self) -> NDArray[np.float64]:
+        """Goal, shape (2,), m (a copy)."""
+        return self.problem().goal_xy.copy()
+
+    @property
+    def vehicle(self) -> Unicycle:
+        """The vehicle model (speed, step, process noise)."""
+        return self.problem().vehicle
+
+    @property
+    def p0(self) -> NDArray[np.float64]:
+        """Initial filter covariance ``diag(sx², sy², stheta²)``, shape (3, 3)."""
+        if self.p0_std is not None:
+            sx, sy, sth = self.p0_std
+        else:
+            sx = sy = 0.1 * self.scale
+            sth = math.radians(2.0)
+        return np.diag([sx**2, sy**2, sth**2])
+
+    @property
+    def max_steps(self) -> int:
+        """Maximum steps of a run: ``steps``, else :meth:`step_budget` (factor 3)."""
+        return self.step_budget() if self.steps is None else int(self.steps)
+
+    def step_budget(self, factor: float = 3.0) -> int:
+        """Return a step budget relative to the straight line from start to goal.
+
+        Parameters
+        ----------
+        factor : float
+            Multiple of the straight-line steps (> 0).
+
+        Returns
+        -------
+        int
+            ``int(factor * ceil(distance / step_length)) + 10``.
+        """
+        factor = v.positive("factor", factor)
+        dist = float(np.hypot(*(self.goal_xy - self._start_pose[:2])))  # type: ignore[attr-defined]
+        return int(factor * math.ceil(dist / self.vehicle.step_length)) + 10
+
+    # ------------------------------------------------------------------ the pieces
+    def problem(self) -> GuidanceProblem:
+        """Return the guidance problem (built and checked once, with the scenario).
+
+        Returns
+        -------
+        GuidanceProblem
+            Map, vehicle, goal, weights, horizon, metric and sigma of the scenario.
+        """
+        return self._problem  # type: ignore[attr-defined,no-any-return]
+
+    def planner(self, name: str, **options: Any) -> Planner:
+        """Build a planner by name on :meth:`problem`.
+
+        Parameters
+        ----------
+        name : str
+            One of :data:`magopt.guidance.planners.PLANNER_NAMES`.
+        **options
+            Keyword arguments of the planner's constructor; an ``actions_deg``
+            option replaces the scenario's ``actions_deg`` (which sets
+            ``actions_deg`` of ``dp`` and ``eer`` and, unless given,
+            ``max_rate_deg`` of ``goal`` and ``nlp``: the largest magnitude).
+
+        Returns
+        -------
+        Planner
+            The planner.
+        """
+        actions = options.pop("actions_deg", self.actions_deg)
+        return make_planner(name, self.problem(), **{**rate_options(name, actions), **options})
+
+    def particle_filter(self) -> ParticleFilter:
+        """Build a particle filter of ``particles`` particles with the scenario's map, vehicle and sigma.
+
+        Returns
+        -------
+        ParticleFilter
+            The filter (:meth:`run` initialises it around the start with :attr:`p0`).
+        """
+        prob = self.problem()
+        return ParticleFilter(prob.map, prob.vehicle, n=self.particles, sigma=prob.sigma)
+
+    def run(
+        self, planner: Planner | str, rng: RngLike | np.random.SeedSequence = None, *,
+        filter: Filter | None = None, progress: bool = False,
+    ) -> Run:
+        """Run one closed loop of the scenario.
+
+        Parameters
+        ----------
+        planner : Planner or str
+            A planner (built on :meth:`problem`), or a name for :meth:`planner`.
+        rng : numpy.random.Generator or SeedSequence or int, optional
+            Seed of the run; default ``seed``.
+        filter : Filter, optional
+            The filter; default :meth:`particle_filter`.
+        progress : bool
+            Show a tqdm progress bar.
+
+        Returns
+        -------
+        Run
+            The record (:func:`magopt.sim.closed_loop.simulate`), from :attr:`start_pose`
+            with covariance :attr:`p0` for at most :attr:`max_steps` steps.
+        """
+        pl = self.planner(planner) if isinstance(planner, str) else planner
+        flt = self.particle_filter() if filter is None else filter
+        return simulate(
+            self.problem(), pl, flt, start=self.start_pose, steps=self.max_steps,
+            rng=self.seed if rng is None else rng, p0=self.p0, progress=progress,
+        )
