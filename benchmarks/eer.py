@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import time
 
@@ -61,9 +62,11 @@ def reference_grid_eer(prob, planner, gb):
     dx, dy = gb.cell
     p = diffuse(np.asarray(gb.prob), planner.arc_steps * veh.sigma_xy**2 / dx**2,
                 planner.arc_steps * veh.sigma_xy**2 / dy**2)[0]
-    sig0 = prob.sigma / math.sqrt(planner.readings)
-    marg = p[p > 0]
-    h0 = -float(np.sum(gb.prob[gb.prob > 0] * np.log(gb.prob[gb.prob > 0] / gb.cell_area)))
+    sig0 = prob.sigma / math.sqrt(planner.readings_on(planner.arc_steps))
+    # the reading's information: from the belief moved and diffused along the arc (before the reading)
+    marg = p[p > 1e-9 * p.max()]
+    marg = marg / marg.sum()
+    h0 = -float(np.sum(marg * np.log(marg / gb.cell_area)))
     th = float(gb.headings[0])
     out = []
     for om in planner.arcs:
@@ -137,11 +140,12 @@ def main(argv=None):
     for mode, size, hb, depth in tqdm(cases, desc="EER benchmark"):
         if mode == "grid":
             bel = grids[(size, hb)]
-            pl = EERPlanner(prob, belief="grid", depth=depth, window=size)
+            # depth d: d arcs of 5 steps (the problem's horizon is the look-ahead)
+            pl = EERPlanner(prob.with_(horizon=5 * depth), belief="grid", depth=depth, window=size, max_work=1e12)
             label = f"grid {size}x{size}" + (f", {hb} heading bins" if hb else "")
         else:
             bel = broad_particles(size, 41, cell, seed=1)
-            pl = EERPlanner(prob, belief="particles", depth=depth)
+            pl = EERPlanner(prob.with_(horizon=5 * depth), belief="particles", depth=depth)
             label = f"particles {size}"
         r = reps if depth < 3 or (mode == "grid" and size == 41 and hb is None) else max(1, reps // 3)
         t = median_time(lambda pl=pl, bel=bel: pl.plan(bel), r)
@@ -157,6 +161,7 @@ def main(argv=None):
     agree = float(np.max(np.abs(ref - ours)))
 
     print()
+    print(f"load average (1, 5, 15 min) at the end of the timings: {os.getloadavg()}")
     print(f"{'belief':32s} {'depth':>5s} {'ms / step':>11s}")
     for label, depth, t in rows:
         print(f"{label:32s} {depth:5d} {t * 1e3:11.2f}")

@@ -10,6 +10,7 @@ Prints one row per size (time of each stage, recovery error) and the log-log slo
 readings (least-squares fit over the sizes). Run:
 
     python benchmarks/survey.py            # 1e3, 1e4, 1e5 readings
+    python benchmarks/survey.py --sizes 1000000 --no-stderr   # the 1e6-reading target (< 2 min)
     python benchmarks/survey.py --quick    # 1e3, 3e3, 1e4
     python benchmarks/survey.py --sizes 1000,10000 --no-stderr --solver CLARABEL --interpolation bilinear
 """
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from typing import Any
@@ -33,6 +35,7 @@ READINGS_PER_CELL = 10.0
 HEADINGS_DEG = (0.0, 90.0, 180.0, 270.0)
 SIGMA_NT = 2.0
 OUTLIER_FRACTION = 0.02
+TARGET_1E6_S = 120.0  # a 1e6-reading survey fit in under 2 minutes (issue 12)
 
 
 def truth_map(side: float) -> mo.MagneticMap:
@@ -130,6 +133,12 @@ def main(argv: list[str] | None = None) -> int:
         xs = [r["readings"] for r in rows]
         print(f"log-log slope of total time vs readings: {slope(xs, [r['total_s'] for r in rows]):.2f}")
         print(f"log-log slope of fit time vs readings:   {slope(xs, [r['fit_s'] for r in rows]):.2f}")
+    for r in rows:
+        if r["readings"] >= 9e5:
+            ok = r["total_s"] < TARGET_1E6_S
+            print(f"{r['readings']:.0f} readings in {r['total_s']:.1f} s (target < {TARGET_1E6_S:.0f} s): "
+                  f"{'PASS' if ok else 'FAIL'}")
+    print(f"load average (1, 5, 15 min): {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
     return 0
 
 

@@ -63,7 +63,11 @@ def main(argv: list[str] | None = None) -> int:
     print(fit.summary())
     caught = int(np.sum(fit.outliers & survey.disturbed))
     print(f"disturbed readings flagged: {caught} of {int(survey.disturbed.sum())}")
-    fit.map.save(out / "lab_fitted.nc")
+    if fit.holdout is not None:  # cross-validation over held-out blocks: the error to expect off the survey
+        print(f"expected error at unsurveyed positions: RMS {fit.holdout.rms:.1f} nT ({fit.holdout.kind})")
+    centre_se = float(fit.map.value_std([[0.0, 1.5]], outside="nan")[0])
+    print(f"map standard error at the lab centre: {centre_se:.1f} nT")
+    fit.map.save(out / "lab_fitted.nc")  # the standard errors travel with the map (netCDF anomaly_std)
 
     truth_vs_fit = compare(lab, fit.map)
     print("\n== compare(lab, fitted map) ==")

@@ -20,9 +20,12 @@ from magopt.guidance.problem import GuidanceProblem
 from magopt.maps import survey
 from magopt.maps.grid import MagneticMap
 from magopt.sim.closed_loop import Run, simulate
+from magopt.sim.online import Command, Navigator, Odometry
+from magopt.sim.run import load_run
 from magopt.sim.scenario import Scenario
 
 __all__ = [
+    "Command",
     "DPPlanner",
     "EERPlanner",
     "GoalPlanner",
@@ -33,6 +36,8 @@ __all__ = [
     "Magnetometer",
     "MagoptError",
     "NLPPlanner",
+    "Navigator",
+    "Odometry",
     "ParticleBelief",
     "ParticleFilter",
     "Plan",
@@ -42,6 +47,7 @@ __all__ = [
     "Scenario",
     "Unicycle",
     "errors",
+    "load_run",
     "maps",
     "simulate",
     "survey",

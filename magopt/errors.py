@@ -19,19 +19,27 @@ __all__ = [
     "ExperimentError",
     "InvalidInputError",
     "MagoptError",
+    "MagoptWarning",
     "MapAxisError",
     "MapError",
     "MapFileError",
     "MapNaNError",
+    "OutputFileError",
     "OutsideMapError",
     "PlannerError",
+    "RunFileError",
     "SolverError",
     "SurveyError",
+    "WorkBudgetError",
 ]
 
 
 class MagoptError(Exception):
     """Base class of every error raised by magopt."""
+
+
+class MagoptWarning(UserWarning):
+    """A result that is computed but likely not what the user wants (the command line prints one line)."""
 
 
 class InvalidInputError(MagoptError, ValueError):
@@ -54,8 +62,20 @@ class MapFileError(MagoptError, OSError):
     """A map file is missing, unreadable, or lacks a required variable."""
 
 
+class OutputFileError(MagoptError, OSError):
+    """An output file could not be written; the old file (if any) is left untouched."""
+
+
+class WorkBudgetError(InvalidInputError):
+    """A search would exceed its work budget; the message gives the estimate and the options."""
+
+
 class OutsideMapError(InvalidInputError):
     """A query point lies outside the map (or in a masked cell)."""
+
+
+class RunFileError(InvalidInputError):
+    """A run file (``magopt run --out run.nc``) is missing, unreadable or lacks a variable of its layout."""
 
 
 class SurveyError(InvalidInputError):

@@ -30,7 +30,10 @@ if TYPE_CHECKING:
 
     from magopt.sim.closed_loop import Run
 
-__all__ = ["bars", "covariance_traces", "entropies", "map_contours", "pyplot", "run_comparison", "save"]
+__all__ = [
+    "bars", "covariance_traces", "entropies", "log_axis", "map_contours", "pyplot", "run_comparison", "run_figure",
+    "save",
+]
 
 
 def pyplot() -> Any:
@@ -50,6 +53,41 @@ def pyplot() -> Any:
     return plt
 
 
+def _plain_number(value: float, _pos: object = None) -> str:
+    """Format a tick label in plain decimal notation (``0.0185``, ``20``; ``1e-05`` only when tiny)."""
+    if value == 0 or not np.isfinite(value):
+        return "0" if value == 0 else ""
+    return f"{value:.3g}"
+
+
+def log_axis(ax: Axes, axis: str = "y") -> None:
+    """Put an axis on a log scale with plain decimal tick labels (``0.02``, not ``2×10⁻²``).
+
+    Minor ticks are labelled (at 2 and 5 times a power of ten) only when the axis spans
+    less than two decades, so a narrow log axis still has readable numbers on it.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        The axes (after the data are drawn, so the span is known).
+    axis : {"y", "x"}
+        Which axis.
+    """
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    if axis not in ("x", "y"):
+        raise ValueError(f"axis must be 'x' or 'y', got {axis!r}")
+    (ax.set_yscale if axis == "y" else ax.set_xscale)("log")
+    target = ax.yaxis if axis == "y" else ax.xaxis
+    lo, hi = ax.get_ylim() if axis == "y" else ax.get_xlim()
+    target.set_major_locator(LogLocator(base=10.0))
+    target.set_major_formatter(FuncFormatter(_plain_number))
+    if lo > 0 and hi > 0 and np.log10(hi / lo) < 2.0:
+        target.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 5.0)))
+        target.set_minor_formatter(FuncFormatter(_plain_number))
+    else:
+        target.set_minor_locator(LogLocator(base=10.0, subs=tuple(np.arange(2.0, 10.0))))
+        target.set_minor_formatter(NullFormatter())
 
 
 def save(fig: Figure, path: str | Path | None, dpi: int = 130) -> Figure:
@@ -70,9 +108,13 @@ def save(fig: Figure, path: str | Path | None, dpi: int = 130) -> Figure:
         The same figure.
     """
     if path is not None:
+        from magopt._atomic import atomic_path
+
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(p, dpi=dpi, bbox_inches="tight")
+        fmt = p.suffix.lstrip(".").lower() or None
+        with atomic_path(p) as tmp:
+            fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format=fmt)
     pyplot().close(fig)
     return fig
 
@@ -112,7 +154,10 @@ def map_contours(
     pts = np.c_[gx.ravel(), gy.ravel()]
     v = m.value(pts, outside="nan").reshape(gy.shape)
     cs = ax.contourf(gx, gy, v, levels=levels, cmap="viridis")
-    fig.colorbar(cs, ax=ax, label=f"anomaly [{m.units}]")
+    # the label sits left of the colorbar's ticks' far side only if it has room: keep it short,
+    # pad it off the axes, and let the caller's layout engine reserve its width
+    cb = fig.colorbar(cs, ax=ax, pad=0.02, fraction=0.05)
+    cb.set_label(f"anomaly [{m.units}]", labelpad=4)
     ax.set_aspect("equal")
     ax.set_xlabel("x (east) [m]")
     ax.set_ylabel("y (north) [m]")
@@ -168,13 +213,73 @@ def run_comparison(
     a1.legend(fontsize=7, loc="best")
     a2.set_xlabel("time [s]")
     a2.set_ylabel("trace of position covariance [m$^2$]")
-    a2.set_yscale("log")
-    a2.grid(True, alpha=0.3)
+    log_axis(a2)
+    a2.grid(True, which="both", alpha=0.3)
     a2.legend(fontsize=8)
+    fig.get_layout_engine().set(wspace=0.06)  # type: ignore[union-attr, call-arg]
     if title:
         fig.suptitle(title)
     return save(fig, path) if path is not None else fig
 
+
+def run_figure(
+    run: Run, m: MagneticMap | None = None, path: str | Path | None = None, title: str | None = None
+) -> Figure:
+    """One run on one figure: the path over the map, the trace of P and the entropy over time.
+
+    Parameters
+    ----------
+    run : Run
+        The record (e.g. :func:`magopt.load_run` of a ``magopt run --out`` file).
+    m : MagneticMap, optional
+        The map drawn under the path; without it the path is drawn on blank axes.
+    path : str or Path, optional
+        Write the figure here (PNG, PDF or SVG by suffix).
+    title : str, optional
+        Figure title; default the planner, map and seed of ``run.meta``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
+    plt = pyplot()
+    fig = plt.figure(figsize=(13, 5.2), layout="constrained")
+    grid = fig.add_gridspec(2, 2, width_ratios=[1.45, 1])
+    a_map = fig.add_subplot(grid[:, 0])
+    a_tr = fig.add_subplot(grid[0, 1])
+    a_h = fig.add_subplot(grid[1, 1], sharex=a_tr)
+    if m is not None:
+        map_contours(m, ax=a_map)
+    else:
+        a_map.set_aspect("equal")
+        a_map.set_xlabel("x (east) [m]")
+        a_map.set_ylabel("y (north) [m]")
+    a_map.plot(run.truth[:, 0], run.truth[:, 1], "-", color="tab:orange", lw=2, label="true path")
+    a_map.plot(run.estimate[:, 0], run.estimate[:, 1], "--", color="w" if m is not None else "k", lw=1,
+               label="belief mean")
+    a_map.plot(*run.truth[0, :2], "ko", ms=6, label="start")
+    a_map.add_patch(plt.Circle(tuple(run.goal), run.goal_radius, fill=False, ls=":", color="tab:red", lw=2))
+    a_map.plot(*run.goal, "*", color="tab:red", ms=12, label="goal")
+    a_map.legend(fontsize=7, loc="best")
+    t = np.arange(run.cov_trace.size) * run.dt
+    a_tr.plot(t, run.cov_trace, color="tab:blue")
+    a_tr.set_ylabel("trace of P [m$^2$]")
+    if np.all(run.cov_trace > 0):
+        log_axis(a_tr)
+    a_tr.grid(True, which="both", alpha=0.3)
+    a_tr.tick_params(labelbottom=False)
+    a_h.plot(t, run.entropy, color="tab:green")
+    a_h.set_ylabel("position entropy [nat]")
+    a_h.set_xlabel("time [s]")
+    a_h.grid(True, alpha=0.3)
+    if title is None:
+        meta = run.meta
+        parts = [Path(str(meta[k])).name if k == "map" else (f"seed {meta[k]}" if k == "seed" else str(meta[k]))
+                 for k in ("planner", "map", "seed") if k in meta]
+        title = ", ".join(parts) + f": {run.steps} steps, {run.termination}"
+    fig.suptitle(title)
+    return save(fig, path) if path is not None else fig
 
 def _series(
     runs_by_label: dict[str, Sequence[Run]], attr: str, ylabel: str, path: str | Path | None, log: bool
@@ -193,8 +298,8 @@ def _series(
     ax.set_xlabel("time [s]")
     ax.set_ylabel(ylabel)
     if log:
-        ax.set_yscale("log")
-    ax.grid(True, alpha=0.3)
+        log_axis(ax)
+    ax.grid(True, which="both" if log else "major", alpha=0.3)
     ax.legend(fontsize=8)
     return save(fig, path) if path is not None else fig
 

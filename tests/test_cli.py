@@ -31,10 +31,8 @@ def test_run_goal_writes_json_and_plot(tmp_path, capsys):
     ("argv", "needle"),
     [
         (["run", "--map", "nowhere.nc", "--planner", "goal"], "neither a built-in map"),
-        (["run", "--map", "lab", "--planner", "teleport"], "unknown planner"),
         (["run", "--map", "lab", "--planner", "goal", "--start", "50", "0", "0"], "outside the map"),
         (["run", "--map", "lab", "--planner", "goal", "--w-obs", "-1"], "w_obs"),
-        (["run", "--map", "lab", "--planner", "goal", "--metric", "magic"], "allowed"),
         (["map", "info", "missing.nc"], "neither a built-in map"),
     ],
 )
@@ -43,6 +41,19 @@ def test_bad_input_exits_2_with_one_line(argv, needle, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and err.startswith("magopt: error:")
     assert needle in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["run", "--map", "lab", "--planner", "teleport"], "invalid choice: 'teleport' (choose from 'goal', 'dp'"),
+        (["run", "--map", "lab", "--planner", "goal", "--metric", "magic"], "invalid choice: 'magic'"),
+    ],
+)
+def test_unknown_planner_or_metric_is_a_usage_error_listing_the_choices(argv, needle, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2 and needle in capsys.readouterr().err
 
 
 def test_python_dash_m_entry_point(tmp_path):

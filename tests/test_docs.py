@@ -103,3 +103,39 @@ def test_every_public_callable_documents_its_parameters():
             if p.name not in documented:
                 problems.append(f"{qual}: parameter {p.name!r} not documented")
     assert not problems, "undocumented parameters:\n" + "\n".join(problems)
+
+
+# ------------------------------------------------------------------ README code runs verbatim
+def _readme_blocks(lang):
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    return [m.group(1) for m in re.finditer(rf"^```{lang}\n(.*?)^```", text, flags=re.S | re.M)]
+
+
+def test_readme_first_block_is_the_two_setup_commands():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    first = re.search(r"^```(\w*)\n(.*?)^```", text, flags=re.S | re.M)
+    lines = [ln for ln in first.group(2).splitlines() if ln.strip()]
+    assert first.group(1) == "bash" and len(lines) == 2
+    assert "magopt demo" in lines[0] and "pytest" in lines[1]
+
+
+@pytest.mark.parametrize("index", range(len(_readme_blocks("python"))))
+def test_readme_python_block_runs_on_its_own(index, tmp_path):
+    """Each ```python block of the README, verbatim, in a fresh interpreter (cwd with the shipped data)."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    shutil.copytree(root / "examples" / "data", tmp_path / "examples" / "data")
+    code = _readme_blocks("python")[index]
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=300, check=False)
+    assert proc.returncode == 0, f"README python block {index} failed:\n{code}\n--- stderr:\n{proc.stderr[-3000:]}"

@@ -236,8 +236,8 @@ def test_eer_flat_region_is_zero_and_gradient_is_negative(step_map, mode):
     # reductions H - E[H]: the issue's E[H] - H is ~0 on flat ground and clearly negative on the slope
     flat = pl.expected_entropy_reduction(_gauss_particles((-2.0, 0.0, 0.0), 0.3))
     steep = pl.expected_entropy_reduction(_gauss_particles((1.5, 0.0, 0.0), 0.3))
-    tol = 1e-6 if mode == "particles" else 0.02  # the grid adds the arc's process noise (-0.006 nats)
-    assert np.all(np.abs(flat) < tol)
+    # the reading's information only: the arc's process noise (common to every action) is not counted
+    assert np.all(np.abs(flat) < 1e-3)  # the softplus is not exactly flat there (4e-5 nats)
     assert np.all(steep > 0.5)
 
 
@@ -249,18 +249,19 @@ def test_eer_prefers_the_action_that_reaches_the_gradient(step_map):
     eer = pl.expected_entropy_reduction(bel)
     assert int(np.argmax(eer)) == 0  # -40 deg/s: turns to the east
     assert eer[0] > eer[-1] + 0.05
-    # and the cost follows: with information weighted, the planner turns onto the slope
-    assert math.degrees(pl.plan(bel).first) < 0
+    # and the cost follows: with information weighted enough, the planner turns onto the slope (the
+    # information term is standardised against the whole map, where the slope offers ~2 nats)
+    assert math.degrees(EERPlanner(prob.with_(w_obs=3.0)).plan(bel).first) < 0
     assert math.degrees(EERPlanner(prob.with_(w_obs=0.0)).plan(bel).first) >= 0  # the goal is due north
 
 
 def test_literal_one_step_cannot_tell_actions_apart(step_map):
     """The dynamics ordering: x_{k+1} uses theta_k, so a one-step arc reads the same place for every yaw rate."""
     prob = _problem(step_map)
-    pl = EERPlanner(prob, arc_steps=1, arc="hold", belief="particles")
+    pl = EERPlanner(prob.with_(horizon=1), arc="hold", belief="particles")
     eer = pl.expected_entropy_reduction(_gauss_particles((0.3, 0.0, 0.0), 0.3))
     assert np.ptp(eer) < 1e-12
-    pl5 = EERPlanner(prob, arc_steps=5, arc="hold", belief="particles")
+    pl5 = EERPlanner(prob.with_(horizon=5), arc="hold", belief="particles")
     assert np.ptp(pl5.expected_entropy_reduction(_gauss_particles((0.3, 0.0, 0.0), 0.3))) > 1e-3
 
 
@@ -272,9 +273,10 @@ def _reference_eer(prob, pl, belief):
     gb = GridBelief.from_particles(belief, pl.cell, pl.window)
     veh = prob.vehicle
     p = diffuse(np.asarray(gb.prob), *(pl.arc_steps * veh.sigma_xy**2 / c**2 for c in gb.cell))[0]
-    sig = prob.sigma / math.sqrt(pl.readings)
-    marg = np.asarray(gb.prob)[0].ravel()
-    marg = marg[marg > 0]
+    sig = prob.sigma / math.sqrt(pl.readings_on(pl.arc_steps))
+    marg = p.ravel()  # the belief moved and diffused along the arc, before the reading
+    marg = marg[marg > 1e-9 * marg.max()]
+    marg = marg / marg.sum()
     h0 = float(-np.sum(marg * np.log(marg / gb.cell_area)))
     th = float(gb.headings[0])
     out = []
@@ -320,7 +322,9 @@ def test_grid_and_particle_modes_agree(lab, where):
     assert np.all(g > 0)
     p = EERPlanner(prob, belief="particles").expected_entropy_reduction(bel)
     fine = EERPlanner(prob, belief="grid", subcells=5).expected_entropy_reduction(bel)
-    np.testing.assert_allclose(g, p, atol=0.07)
+    # the grid also spreads the belief by the arc's process noise (the particles move rigidly), so its
+    # reading reveals a little more where the field is steep (up to +0.08 nats on the table)
+    np.testing.assert_allclose(g, p, atol=0.1)
     np.testing.assert_allclose(g, fine, atol=0.04)
 
 
@@ -337,8 +341,7 @@ def _check_plan(prob, pl, plan, pose):
     assert isinstance(plan, Plan)
     h = prob.horizon
     assert plan.omega.shape == (h,)
-    assert len(plan.info["lookahead_omega"]) == pl.depth * pl.arc_steps
-    np.testing.assert_array_equal(plan.omega, np.asarray(plan.info["lookahead_omega"])[:h])
+    assert sum(plan.info["arc_lengths"]) == h  # the look-ahead is the problem's horizon
     assert plan.states.shape == (h + 1, 3)
     np.testing.assert_allclose(plan.states[0, :2], np.asarray(pose)[:2])
     roll = prob.vehicle.rollout(np.asarray(pose, dtype=float), plan.omega)
@@ -402,14 +405,31 @@ def test_raw_paper_cost_option(lab):
     pl = EERPlanner(prob)
     pose = np.array([-2.0, 0.5, 0.0])
     plan = pl.plan(pose)
-    # one cell belief: the most probable position moves with the arc; the goal term is Dist in metres
-    end = prob.vehicle.rollout(pose, plan.info["lookahead_omega"])[-1, :2]
-    cell = np.floor(pose[:2] / 0.25) * 0.25 + 0.125
-    d = float(np.hypot(*(cell + (end - pose[:2]) - prob.goal_xy)))
-    assert plan.terms["goal"] == pytest.approx(d, abs=1e-9)
+    # the problem's raw goal term of the planned path, and the paper's W_obs (1/2)^EER
+    assert plan.terms["goal"] == pytest.approx(float(prob.goal_cost(plan.states[None])[0]), rel=1e-12)
     eer = np.asarray(plan.info["eer"])
     cost = np.asarray(plan.info["cost"])
     assert plan.terms["obs"] == pytest.approx(1.5 * 0.5 ** eer[int(np.argmin(cost))])
+
+
+@pytest.mark.parametrize("mode", ["grid", "particles"])
+def test_cost_is_on_the_scale_of_dp_and_nlp(lab, mode):
+    """The goal term is the problem's; at W_obs = 0 the plan's cost is exactly the problem's horizon cost."""
+    bel = _gauss_particles((-1.0, 1.0, 0.3), 0.15, n=800)
+    for h in (3, 5, 8):
+        p0 = mo.GuidanceProblem(lab, mo.Unicycle(), goal=(2.0, 2.5), w_obs=0.0, horizon=h)
+        plan = EERPlanner(p0, belief=mode).plan(bel)
+        ref, terms = p0.horizon_cost(bel.mean, plan.omega)
+        assert plan.cost == pytest.approx(float(ref[0]), rel=1e-12)
+        assert plan.terms["goal"] == pytest.approx(float(terms["goal"][0]), rel=1e-12)
+        p1 = p0.with_weights(w_obs=1.5)
+        plan1 = EERPlanner(p1, belief=mode).plan(bel)
+        _, t1 = p1.horizon_cost(bel.mean, plan1.omega)
+        assert plan1.terms["goal"] == pytest.approx(float(t1["goal"][0]), rel=1e-12)
+        # the information term: W_obs * sum of h stage values in (-1, 1), like DP's
+        assert abs(plan1.terms["obs"]) < 1.5 * h
+        z = np.asarray(plan1.info["z"])
+        assert np.all(np.isfinite(z))
 
 
 def test_weights_mean_the_same_on_a_scaled_map():
@@ -423,33 +443,29 @@ def test_weights_mean_the_same_on_a_scaled_map():
     pb = mo.GuidanceProblem(big, vb, goal=(2.0 * k, 1.0 * k), w_obs=1.5)
     bel_s = _gauss_particles((-0.4, 0.0, 0.5), 0.3)
     bel_b = ParticleBelief(bel_s.particles * np.array([k, k, 1.0]), cell=0.25 * k)
-    for mode, depth, gs in (("grid", 1, "arc"), ("particles", 1, "arc"), ("grid", 2, "arc"), ("grid", 1, "remaining")):
-        a = EERPlanner(ps, belief=mode, depth=depth, goal_scale=gs).plan(bel_s)
-        b = EERPlanner(pb, belief=mode, depth=depth, goal_scale=gs).plan(bel_b)
+    for mode, depth in (("grid", 1), ("particles", 1), ("grid", 2)):
+        a = EERPlanner(ps, belief=mode, depth=depth).plan(bel_s)
+        b = EERPlanner(pb, belief=mode, depth=depth).plan(bel_b)
         np.testing.assert_allclose(a.omega, b.omega)
         np.testing.assert_allclose(a.info["cost"], b.info["cost"], rtol=1e-6, atol=1e-9)
         np.testing.assert_allclose(a.info["eer"], b.info["eer"], atol=1e-6)
 
 
 def test_depth_two_matches_enumeration_on_a_flat_map():
-    """No information anywhere: expectimax reduces to enumerating 2-arc sequences by the final distance."""
+    """No information anywhere: expectimax reduces to enumerating 2-arc sequences by the problem's goal term."""
     x = np.arange(-3.0, 3.0001, 0.25)
     y = np.arange(-2.0, 2.0001, 0.25)
     flat = mo.MagneticMap.from_grid(x, y, np.zeros((y.size, x.size)))
-    prob = mo.GuidanceProblem(flat, mo.Unicycle(), goal=(1.0, 1.5), w_obs=1.0)
+    prob = mo.GuidanceProblem(flat, mo.Unicycle(), goal=(1.0, 1.5), w_obs=1.0, horizon=10)
     pl = EERPlanner(prob, depth=2, beam=5)
+    assert pl.arc_lengths == (5, 5)
     pose = np.array([0.1, -0.1, 2.5])
     plan = pl.plan(pose)
-    cell = np.floor(pose[:2] / 0.25) * 0.25 + 0.125
-    best, arg = math.inf, None
-    for a, b in itertools.product(range(5), repeat=2):
-        om = np.concatenate([pl.arcs[a], pl.arcs[b]])
-        end = prob.vehicle.rollout(pose, om)[-1, :2]
-        d = float(np.hypot(*(cell + end - pose[:2] - prob.goal_xy)))
-        if d < best - 1e-12:
-            best, arg = d, (a, b)
-    assert arg is not None
-    np.testing.assert_allclose(plan.info["lookahead_omega"], np.concatenate([pl.arcs[arg[0]], pl.arcs[arg[1]]]))
+    first, second = pl.arc_sequences
+    seqs = np.array([np.concatenate([first[a], second[b]]) for a, b in itertools.product(range(5), repeat=2)])
+    cost = prob.goal_cost(prob.vehicle.rollout(pose, seqs))
+    np.testing.assert_allclose(plan.omega, seqs[int(np.argmin(cost))])
+    assert plan.cost == pytest.approx(float(np.min(cost)), abs=1e-9)
 
 
 def test_infeasible_turns_back_inside(lab):
@@ -474,10 +490,12 @@ def test_high_information_near_a_strong_anomaly_not_in_a_flat_corner(lab, mode):
     hot = pl.plan(_gauss_particles([*steep, 0.0], 0.1, n=1000))
     cold = pl.plan(_gauss_particles([*flat, 0.0], 0.1, n=1000))
     assert hot.high_information is True and cold.high_information is False
-    # the rule: the largest EER of the arcs against a linear reading at signal-to-noise ratio 1
-    assert max(hot.info["eer"]) >= 0.5 * math.log(2.0) > max(cold.info["eer"])
+    # the rule (DP's and the NLP's): the best arc's standardised information at most -0.5
+    assert min(hot.info["z"]) <= -0.5 < min(cold.info["z"])
+    assert max(hot.info["eer"]) > max(cold.info["eer"])
     # a stricter threshold turns it off; no planner-specific side channel in info
-    strict = EERPlanner(pl.problem, belief=mode, high_info_snr=1e6).plan(_gauss_particles([*steep, 0.0], 0.1, n=1000))
+    strict = EERPlanner(pl.problem, belief=mode, high_info_level=-1e6)
+    strict = strict.plan(_gauss_particles([*steep, 0.0], 0.1, n=1000))
     assert strict.high_information is False and "high_information" not in hot.info
 
 
@@ -497,19 +515,18 @@ def test_arcs_and_names(lab):
         {"belief": "histogram"},
         {"depth": 0},
         {"arc": "spin"},
-        {"arc_steps": 0},
+        {"depth": 6},
         {"window": (0, 3)},
         {"z_step": 0.0},
         {"z_step": 3.0},
         {"branches": 0},
         {"heading_bins": 0},
         {"cell": -1.0},
-        {"readings": 0},
+        {"reading_every": 0},
         {"use_heading": "yes"},
-        {"goal_scale": "mission"},
         {"subcells": 0},
         {"cell_likelihood": 1},
-        {"high_info_snr": 0.0},
+        {"high_info_level": math.nan},
     ],
 )
 def test_bad_parameters_raise(lab, kw):
@@ -531,5 +548,7 @@ def test_check_planner_contract(kw):
 def test_plan_horizon_follows_the_problem(lab):
     for h in (1, 5, 12):
         prob = mo.GuidanceProblem(lab, mo.Unicycle(), goal=(2.0, 2.5), horizon=h)
-        plan = EERPlanner(prob, depth=2).plan(np.array([-1.0, 1.0, 0.0]))
+        pl = EERPlanner(prob, depth=min(2, h))
+        plan = pl.plan(np.array([-1.0, 1.0, 0.0]))
         assert plan.omega.shape == (h,) and plan.states.shape == (h + 1, 3)
+        assert sum(pl.arc_lengths) == h and max(pl.arc_lengths) - min(pl.arc_lengths) <= 1

@@ -13,12 +13,15 @@ EXAMPLES = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "examples").rg
 #: Small-setting arguments per script (every script takes --out).
 QUICK_ARGS = {
     "examples/build_map_from_survey.py": [],
+    "examples/control_linearisation.py": ["--steps", "8"],
     "examples/paper/figures.py": ["--map", "lab", "--planners", "goal,dp", "--ratios", "0,1.5", "--runs", "1",
                                   "--particles", "100", "--workers", "0"],
     "examples/paper/lab_dp.py": ["--quick"],
     "examples/paper/lab_eer.py": ["--quick", "--no-depth3"],
+    "examples/paper/hardware.py": ["--runs", "2", "--workers", "1"],
     "examples/paper/virtual_sweep_dp.py": ["--ratios", "0,1.5", "--steps", "60"],
     "examples/paper/virtual_sweep_eer.py": ["--ratios", "0,1.5", "--steps", "40"],
+    "examples/online_loop.py": ["--planner", "goal", "--particles", "200"],
 }
 
 

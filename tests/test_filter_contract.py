@@ -51,6 +51,31 @@ def test_both_filters_share_one_event_vocabulary() -> None:
         f.initialize([0.0, 1.0, 0.0])
         assert isinstance(f, Filter)  # (after initialize: the protocol's properties raise before)
         assert set(f.events.as_dict()) == {"resampled", "degenerate", "recovered", "uniform_fills",
-                                           "dropped_readings", "truncations"}  # fmt: skip
+                                           "dropped_readings", "truncations", "off_map"}  # fmt: skip
         assert f.last_event is FilterEvent.NONE
-    assert FilterEvent.NONE < FilterEvent.RESAMPLED < FilterEvent.TRUNCATED < FilterEvent.RECOVERED
+    order = [FilterEvent.NONE, FilterEvent.OFF_MAP, FilterEvent.RESAMPLED, FilterEvent.TRUNCATED, FilterEvent.RECOVERED]
+    assert order == sorted(order)
+
+
+def _masked_map_with_std() -> mo.MagneticMap:
+    """The contract's test map with a masked corner (an unsurveyed room) and a standard-error grid."""
+    from magopt.testing import test_map
+
+    m = test_map()
+    X, Y = np.meshgrid(m.x, m.y)
+    valid = ~((X > 1.5) & (Y > 1.0))
+    std = 20.0 + 10.0 * np.abs(X)
+    return mo.MagneticMap.from_grid(m.x, m.y, m.values, mask=valid, std=std)
+
+
+OPTION_FACTORIES = {
+    "particle-map-std": lambda m, v, s: ParticleFilter(m, v, n=1000, sigma=100.0, rng=s, map_std=True),
+    "particle-impossible": lambda m, v, s: ParticleFilter(m, v, n=1000, sigma=100.0, rng=s, off_map="impossible"),
+    "grid-map-std": lambda m, v, s: GridFilter(m, v, sigma=100.0, rng=s, map_std=True),
+    "grid-impossible": lambda m, v, s: GridFilter(m, v, sigma=100.0, rng=s, off_map="impossible"),
+}
+
+
+@pytest.mark.parametrize("make", OPTION_FACTORIES.values(), ids=OPTION_FACTORIES.keys())
+def test_check_filter_with_map_error_and_a_masked_room(make) -> None:
+    check_filter(make, _masked_map_with_std(), seed=1, raise_on_failure=True)

@@ -242,7 +242,7 @@ def test_rectilinear_mask_matches_contains() -> None:
     mask = (X - 3.0) ** 2 + (Y - 2.0) ** 2 > 0.8**2  # a masked hole in the middle
     m = mo.MagneticMap.from_grid(x, y, 10.0 * X + 5.0 * Y, mask=mask)
     veh = mo.Unicycle(speed=0.1, sigma_xy=0.5, sigma_theta=0.1)
-    pf = ParticleFilter(m, veh, n=5000, sigma=50.0, rng=12)
+    pf = ParticleFilter(m, veh, n=5000, sigma=50.0, rng=12, off_map="impossible")
     pf.initialize_uniform()
     assert np.all(m.contains(pf.particles[:, :2]))
     pf.predict(0.0)
@@ -256,7 +256,7 @@ def test_particles_outside_the_map_or_in_masked_cells_get_minus_inf() -> None:
     mask[:, 10:13] = False  # a masked strip x in (2.25, 3.0)
     m = _wavy_map(mask=mask)
     veh = mo.Unicycle(speed=0.1, sigma_xy=0.8, sigma_theta=0.1)
-    pf = ParticleFilter(m, veh, n=4000, sigma=50.0, rng=2)
+    pf = ParticleFilter(m, veh, n=4000, sigma=50.0, rng=2, off_map="impossible")
     pf.initialize_uniform()
     assert np.all(m.contains(pf.particles[:, :2]))
     pf.predict(0.0)

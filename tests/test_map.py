@@ -580,10 +580,10 @@ def test_netcdf_descending_axis_and_other_variable_names(tmp_path):
     vals = smooth_field(x, y)
     ds = xr.Dataset({"z": (("y", "x"), vals[::-1])}, coords={"x": x, "y": y[::-1]})
     ds.to_netcdf(tmp_path / "gmt.nc")
-    with pytest.raises(MapFileError, match=r"no variable 'anomaly'.*\['z'\].*variable='z'"):
-        MagneticMap.load(tmp_path / "gmt.nc")
-    m = MagneticMap.load(tmp_path / "gmt.nc", variable="z")
-    assert np.array_equal(m.y, y) and np.array_equal(m.values, vals) and m.units == "nT"
+    with pytest.raises(MapFileError, match=r"no variable 'anomaly'.*\['z'\]"):
+        MagneticMap.load(tmp_path / "gmt.nc", variable="anomaly")
+    for m in (MagneticMap.load(tmp_path / "gmt.nc", variable="z"), MagneticMap.load(tmp_path / "gmt.nc")):
+        assert np.array_equal(m.y, y) and np.array_equal(m.values, vals) and m.units == "nT"
 
 
 def test_netcdf_nan_needs_fill(tmp_path):
@@ -638,8 +638,8 @@ def test_csv_that_is_not_a_full_grid(tmp_path):
         ("fields.csv", b"x,y,value\n1,2\n", "line 2: expected 3 fields"),
         ("text.csv", b"x,y,value\n1,2,abc\n", "non-numeric"),
         ("empty.csv", b"", "empty"),
-        ("text.nc", b"hello, I am not netCDF\n", "cannot read netCDF map"),
-        ("bad.npz", b"PK\x03\x04 broken", "cannot read NPZ map"),
+        ("text.nc", b"hello, I am not netCDF\n", "not a valid netCDF map file"),
+        ("bad.npz", b"PK\x03\x04 broken", "not a valid NPZ map file"),
     ],
 )
 def test_unreadable_files(tmp_path, name, content, match):
@@ -652,7 +652,7 @@ def test_truncated_netcdf(tmp_path):
     MAPS["lab"].save(tmp_path / "full.nc")
     data = (tmp_path / "full.nc").read_bytes()
     (tmp_path / "cut.nc").write_bytes(data[: len(data) // 2])
-    with pytest.raises(MapFileError, match="cannot read netCDF map"):
+    with pytest.raises(MapFileError, match="not a valid netCDF map file"):
         MagneticMap.load(tmp_path / "cut.nc")
 
 
@@ -660,7 +660,7 @@ def test_file_errors(tmp_path):
     with pytest.raises(MapFileError, match="does not exist"):
         MagneticMap.load(tmp_path / "nope.nc")
     (tmp_path / "m.tif").write_bytes(b"II*\x00")
-    with pytest.raises(MapFileError, match=r"unknown suffix '.tif'; use .nc, .csv or .npz"):
+    with pytest.raises(MapFileError, match=r"unknown suffix '.tif'; use .nc, .csv, .npz"):
         MagneticMap.load(tmp_path / "m.tif")
     m = MAPS["lab"]
     with pytest.raises(MapFileError, match="unknown suffix"):
@@ -671,7 +671,7 @@ def test_file_errors(tmp_path):
     with pytest.raises(MapFileError, match="no array 'values'"):
         MagneticMap.load(tmp_path / "partial.npz")
     xr.Dataset({"anomaly": (("a", "b"), np.zeros((4, 4)))}).to_netcdf(tmp_path / "nocoord.nc")
-    with pytest.raises(MapFileError, match="no coordinate 'x'"):
+    with pytest.raises(MapFileError, match="cannot tell the horizontal axes"):
         MagneticMap.load(tmp_path / "nocoord.nc")
     with pytest.raises(MapFileError):
         MagneticMap.load(tmp_path)  # a folder

@@ -162,6 +162,40 @@ def test_dp_seeded_nlp_never_worse_than_dp(lab5: mo.GuidanceProblem) -> None:
     assert better >= 80
 
 
+def _mission_problem(name: str, horizon: int) -> mo.GuidanceProblem:
+    if name == "rough":
+        from _rough import rough_map, rough_mission
+
+        m = rough_map()
+        return mo.Scenario.from_map(m, start=rough_mission()[0], goal=rough_mission()[1], horizon=horizon).problem()
+    return mo.Scenario.from_map(name, horizon=horizon).problem()
+
+
+@pytest.mark.parametrize("name", ["gaussian", "lab", "field", "rough"])
+def test_dp_seeded_nlp_returns_the_better_of_seed_and_solution(name: str) -> None:
+    # at H = 8 the seed is the exact DP over the whole horizon: the plan is never worse than DP on any state
+    prob = _mission_problem(name, 8)
+    dp = DPPlanner(prob)
+    nlp = NLPPlanner(prob, init="dp")
+    assert nlp.dp_horizon == 8
+    n = 0
+    for pose in _random_poses(prob, 60, 11):
+        if not bool(prob.inside(pose[None, :2])[0]):
+            continue
+        ref = dp.plan(pose)
+        if not math.isfinite(ref.cost):
+            continue
+        plan = nlp.plan(pose)
+        tol = 1e-9 * (1.0 + abs(ref.cost))
+        assert plan.cost <= plan.info["seed_cost"] + tol, f"{name}: NLP worse than its seed at {pose.tolist()}"
+        assert plan.cost <= ref.cost + tol, f"{name}: NLP worse than DP at {pose.tolist()}"
+        assert plan.cost == pytest.approx(float(prob.horizon_cost(pose, plan.omega)[0][0]), rel=1e-12, abs=1e-12)
+        n += 1
+        if n == 6:
+            break
+    assert n == 6
+
+
 # ----------------------------------------------------------------------------- failures are statuses
 
 
@@ -240,7 +274,7 @@ def test_warm_start_after_a_change_of_goal_converges(lab5: mo.GuidanceProblem) -
 def test_kinks_at_cell_edges_are_pinned(lab: mo.MagneticMap) -> None:
     # the cost has a kink across every cell edge (the spline's second derivatives are only C^0):
     # where the optimum sits on one IPOPT cycles; pinning the coordinate to the edge solves it
-    prob = mo.GuidanceProblem(lab, mo.Unicycle(), goal=(2.0, 2.5), horizon=10)
+    prob = mo.GuidanceProblem(lab, mo.Unicycle(), goal=(2.0, 2.5), horizon=10, goal_term="progress")
     pose = np.array([0.041, 1.025, 1.59])
     plain = NLPPlanner(prob, kink_rounds=0, ipopt=IpoptOptions(max_iter=150)).plan(pose)
     assert plain.status is mo.PlanStatus.FALLBACK

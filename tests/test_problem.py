@@ -58,12 +58,15 @@ def test_stage_cost_sums_to_path_cost(prob: mo.GuidanceProblem) -> None:
     states = prob.vehicle.rollout([-0.5, -0.5, 0.2], ACTIONS[[0, 4, 2, 1]])
     P = ca.MX.sym("prev", 3)
     X = ca.MX.sym("x", 3)
-    f = ca.Function("s", [P, X], [prob.casadi_stage_cost(P, X)])
-    total = sum(float(f(states[j - 1], states[j])) for j in range(1, states.shape[0]))
+    total = sum(
+        float(ca.Function("s", [P, X], [prob.casadi_stage_cost(P, X, j=j)])(states[j - 1], states[j]))
+        for j in range(1, states.shape[0])
+    )
     gt, it = prob.stage_terms(states[:-1], states[1:])
+    gw, iw = prob.stage_weights(states.shape[0] - 1)
     cost, _ = prob.path_cost(states[None])
     assert total == pytest.approx(float(cost[0]), rel=1e-10)
-    assert float(np.sum(prob.w_goal * gt + prob.w_obs * it)) == pytest.approx(float(cost[0]), rel=1e-12)
+    assert float(np.sum(gw * gt + iw * it)) == pytest.approx(float(cost[0]), rel=1e-12)
 
 
 def test_casadi_cost_derivatives_match_finite_differences(prob: mo.GuidanceProblem) -> None:
@@ -108,17 +111,22 @@ def test_normalization_deterministic_and_plain_floats(gmap: mo.MagneticMap) -> N
     assert a.info_scale > 0 and a.eps > 0
 
 
-def test_normalization_is_scale_free() -> None:
+@pytest.mark.parametrize("goal_term", ["cost_to_go", "progress", "discounted"])
+@pytest.mark.parametrize("stages", ["all", "paper"])
+def test_normalization_is_scale_free(goal_term: str, stages: str) -> None:
     """The same field on a map 1000x larger (and a vehicle 1000x faster) gives the same normalised cost."""
     x = np.linspace(-3.0, 3.0, 25)
     y = np.linspace(-2.5, 2.5, 21)
     v = gaussian_source(x, y, amplitude=3000.0, center=(0.4, -0.2), width=1.0)
-    small = mo.GuidanceProblem(mo.MagneticMap.from_grid(x, y, v), mo.Unicycle(speed=0.05), goal=(2.0, 1.5))
+    small = mo.GuidanceProblem(mo.MagneticMap.from_grid(x, y, v), mo.Unicycle(speed=0.05), goal=(2.0, 1.5),
+                               goal_term=goal_term, stages=stages)
     big = mo.GuidanceProblem(
         mo.MagneticMap.from_grid(1000 * x + 5e5, 1000 * y - 2e6, v / 20.0),
         mo.Unicycle(speed=50.0, sigma_xy=10.0),
         goal=(2000.0 + 5e5, 1500.0 - 2e6),
         sigma=5.0,
+        goal_term=goal_term,
+        stages=stages,
     )
     om = np.random.default_rng(0).choice(ACTIONS, size=(20, 5))
     c1, _ = small.horizon_cost([-0.9, 0.3, 0.4], om)
@@ -150,3 +158,82 @@ def test_fisher_not_stage_additive(prob: mo.GuidanceProblem) -> None:
     p = prob.with_(metric="fisher")
     with pytest.raises(InvalidInputError, match="path_cost"):
         p.stage_terms(np.zeros((1, 3)), np.zeros((1, 3)))
+
+
+# ----------------------------------------------------------------------------- goal term and stages
+
+
+def test_goal_terms_and_stage_weights(prob: mo.GuidanceProblem) -> None:
+    om = np.random.default_rng(3).choice(ACTIONS, size=(12, prob.horizon))
+    states = prob.vehicle.rollout(np.array([-0.9, 0.3, 0.4]), om)
+    d = prob.cost_to_go(states[:, :, :2])
+    assert d.shape == (12, prob.horizon + 1)
+    np.testing.assert_allclose(d * prob.vehicle.step_length, prob.distance_to_goal(states[:, :, :2]), rtol=1e-9)
+    dd = np.diff(d, axis=1)
+    H = prob.horizon
+    cases = {
+        "cost_to_go": np.full(H, prob.w_goal + prob.w_obs),  # progress plus the rest of the way at the median
+        "progress": np.full(H, prob.w_goal),
+        "discounted": prob.w_goal * 0.5 ** np.arange(H),
+    }
+    for term, gw in cases.items():
+        p = prob.with_(goal_term=term, discount=0.5)
+        cost, terms = p.path_cost(states)
+        np.testing.assert_allclose(p.goal_cost(states), terms["goal"], rtol=1e-12)
+        np.testing.assert_allclose(terms["goal"], dd @ gw, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(p.stage_weights()[0], gw)
+        np.testing.assert_allclose(p.stage_weights()[1], np.full(H, prob.w_obs))
+        # the CasADi face is the same cost
+        for b in range(3):
+            c, ct = p.casadi_path_cost(ca.DM(states[b].T))
+            assert float(c) == pytest.approx(float(cost[b]), rel=1e-10)
+            assert float(ct["goal"]) == pytest.approx(float(terms["goal"][b]), rel=1e-10)
+    # W_obs = 0: every goal term is progress toward the goal alone
+    np.testing.assert_allclose(prob.with_(w_obs=0.0).goal_cost(states),
+                               prob.with_(w_obs=0.0, goal_term="progress").goal_cost(states), rtol=1e-12)
+    # the cost to go makes postponing arrival cost information: its goal weight grows with W_obs
+    assert prob.with_(w_obs=3.0).stage_weights()[0][0] == pytest.approx(prob.w_goal + 3.0)
+
+
+def test_paper_stage_range_drops_the_first_stage(prob: mo.GuidanceProblem) -> None:
+    om = np.random.default_rng(4).choice(ACTIONS, size=(6, prob.horizon))
+    states = prob.vehicle.rollout(np.array([-0.9, 0.3, 0.4]), om)
+    paper = prob.with_(stages="paper")
+    full, _ = prob.path_cost(states)
+    c, _ = paper.path_cost(states)
+    gt, it = prob.stage_terms(states[:, 0].reshape(-1, 3), states[:, 1].reshape(-1, 3))
+    gw, iw = prob.stage_weights()
+    np.testing.assert_allclose(c, full - gw[0] * gt - iw[0] * it, rtol=1e-9, atol=1e-12)
+    assert paper.stage_weights()[0][0] == 0.0 and paper.stage_weights()[1][0] == 0.0
+    with pytest.raises(InvalidInputError, match="horizon >= 2"):
+        prob.with_(stages="paper", horizon=1)
+
+
+def test_raw_mode_is_the_papers_inverse_determinant(prob: mo.GuidanceProblem) -> None:
+    raw = prob.with_(normalize=False, metric="inv_det")
+    assert raw.relative_regularization == 1e-9 and prob.relative_regularization == 1e-3
+    poses = np.array([[-0.9, 0.3, 0.4], [0.5, -0.5, 1.0], [1.2, 0.8, -2.0]])
+    g, h = raw._derivatives(poses[:, :2])
+    from magopt.guidance import objectives as obj
+
+    rows = obj.rows_from_derivatives(g, h, poses[:, 2], raw.vehicle.step_length, 2)
+    det = np.linalg.det(obj.grammian(rows))
+    # 1 / (det + eps) is 1 / det to the digits the paper's formula has
+    np.testing.assert_allclose(raw.metric_values(poses), 1.0 / det, rtol=1e-6)
+    states = raw.vehicle.rollout(poses[0], np.zeros((1, raw.horizon)))
+    _, terms = raw.path_cost(states)
+    d2 = np.sum((states[0, 1:, :2] - raw.goal_xy) ** 2, axis=1)
+    assert float(terms["goal"][0]) == pytest.approx(raw.w_goal * float(np.sum(d2)), rel=1e-12)
+    info = raw.w_obs * float(np.sum(raw.metric_values(states[0, 1:])))
+    assert float(terms["obs"][0]) == pytest.approx(info, rel=1e-9)
+
+
+@pytest.mark.parametrize(("changes", "match"), [
+    ({"goal_term": "terminal"}, "'cost_to_go', 'progress', 'discounted'"),
+    ({"stages": "first"}, "'all', 'paper'"),
+    ({"discount": 1.5}, r"\(0, 1\]"),
+    ({"discount": 0.0}, "discount"),
+])
+def test_goal_term_options_are_validated(prob: mo.GuidanceProblem, changes: dict, match: str) -> None:
+    with pytest.raises(InvalidInputError, match=match):
+        prob.with_(**changes)

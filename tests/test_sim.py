@@ -107,7 +107,7 @@ def test_to_xarray_roundtrips_netcdf(lab, tmp_path):
     path = tmp_path / "run.nc"
     ds.to_netcdf(path)
     back = xr.load_dataset(path)
-    np.testing.assert_allclose(back["truth"].values, run.truth)
+    np.testing.assert_allclose(np.c_[back["x"].values, back["y"].values, back["theta"].values], run.truth)
     np.testing.assert_allclose(back["cov_trace"].values, run.cov_trace)
     assert list(back["status"].values) == list(run.status)
     assert back.attrs["rmse"] == pytest.approx(run.summary()["rmse"])

@@ -189,7 +189,7 @@ def test_stderr_matches_monte_carlo(smooth_map):
     values, ses = [], []
     for k in range(24):
         s = synthetic_survey(smooth_map, nodes=pos, headings_deg=(0, 120, 240), sigma=2.0, rng=100 + k)
-        f = build_map(s, cell=0.25, loss="lsq", smoothing=sm, mask_radius=math.inf)
+        f = build_map(s, cell=0.25, loss="lsq", smoothing=sm, mask_radius=math.inf, holdout=False)
         values.append(f.map.values)
         ses.append(f.stderr)
     ratio = np.median(np.mean(ses, axis=0) / np.std(values, axis=0, ddof=1))
@@ -288,8 +288,11 @@ def test_cross_validation_picks_smoothing_for_noisy_scattered_data(smooth_map):
     best = min(fit.cv_scores, key=lambda c: c.score)
     assert fit.smoothing == best.smoothing
     assert fit.smoothing.m > Smoothing().m
+    fixed = build_map(s, cell=0.25, smoothing=Smoothing(), stderr=False)
+    assert rms(node_error(fit.map, smooth_map)) < 0.7 * rms(node_error(fixed.map, smooth_map))
+    # scattered readings: the default ("auto") cross-validates too
     default = build_map(s, cell=0.25, stderr=False)
-    assert rms(node_error(fit.map, smooth_map)) < 0.7 * rms(node_error(default.map, smooth_map))
+    assert default.cv_scores is not None and default.map.attrs["smoothing_chosen_by"] == "cross-validation"
     assert fit.map.attrs["smoothing_chosen_by"] == "cross-validation"
 
 

@@ -56,15 +56,17 @@ def problem(w_obs: float) -> mo.GuidanceProblem:
 
 
 def one_run(task: tuple) -> Run:
-    """One closed loop: ``(w_obs, depth, seed, filter[, goal_scale])``, filter ``"particle"`` or ``"grid"``."""
+    """One closed loop: ``(w_obs, depth, seed, filter)``, filter ``"particle"`` or ``"grid"``.
+
+    Depth ``d > 1`` looks ``d`` arcs of 5 steps ahead (the horizon is ``5 d`` steps, one arc per decision).
+    """
     w_obs, depth, seed, kind = task[:4]
-    goal_scale = task[4] if len(task) > 4 else "arc"
-    prob = problem(w_obs)
+    prob = problem(w_obs).with_(horizon=5 * depth)
     if kind == "grid":
         filt = GridFilter(prob.map, prob.vehicle, sigma=100.0)
     else:
         filt = ParticleFilter(prob.map, prob.vehicle, n=1000, sigma=100.0)
-    planner = EERPlanner(prob, actions_deg=ACTIONS, depth=depth, goal_scale=goal_scale)
+    planner = EERPlanner(prob, actions_deg=ACTIONS, depth=depth)
     return simulate(prob, planner, filt, start=START, steps=STEPS, rng=seed)
 
 
@@ -121,8 +123,6 @@ def main() -> None:
     ap.add_argument("--ratio-runs", type=int, default=20, help="runs per ratio in the bar chart (paper: 20)")
     ap.add_argument("--ratios", default="0,0.5,1,1.5,2", help="W_obs/W_goal ratios of the bar chart")
     ap.add_argument("--filter", choices=("particle", "grid"), default="particle", help="the closed loop's filter")
-    ap.add_argument("--goal-scale", choices=("arc", "remaining"), default="arc",
-                    help="normalisation of the goal term (see magopt.guidance.planners.eer)")
     ap.add_argument("--no-depth3", action="store_true", help="skip the depth-3 comparison (the slow part)")
     ap.add_argument("--workers", type=int, default=2, help="worker processes")
     ap.add_argument("--quick", action="store_true", help="small counts (a smoke run)")
@@ -133,14 +133,13 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     m = mo.maps.builtin("lab")
     kind = args.filter
-    gs = args.goal_scale
-    results: dict[str, object] = {"filter": kind, "goal_scale": gs,
+    results: dict[str, object] = {"filter": kind,
                                   "sign": "entropy reduction = H(start) - H(end), nats"}
     print("entropy reduction = H(start) - H(end) of the belief's position entropy, nats "
           "(positive: more certain at the end)")
 
     # 1. the paper's single-run figures
-    single = [one_run((0.0, 1, 0, kind, gs)), one_run((W_OBS, 1, 0, kind, gs))]
+    single = [one_run((0.0, 1, 0, kind)), one_run((W_OBS, 1, 0, kind))]
     labels = ["W_obs = 0", f"W_obs = {W_OBS:g} (EER)"]
     plot.run_comparison(m, single, labels, out / "lab_eer_single.png", title=f"EER guidance on lab, seed 0 ({kind})")
     plot.entropies({lab: [r] for lab, r in zip(labels, single, strict=True)}, out / "lab_eer_entropy.png")
@@ -148,8 +147,8 @@ def main() -> None:
 
     # 2. acceptance: paired seeds, W_obs = 0 vs 1.5, depth 1
     seeds = list(range(args.runs))
-    r0 = run_all([(0.0, 1, s, kind, gs) for s in seeds], args.workers, "W_obs=0")
-    r1 = run_all([(W_OBS, 1, s, kind, gs) for s in seeds], args.workers, f"W_obs={W_OBS:g}")
+    r0 = run_all([(0.0, 1, s, kind) for s in seeds], args.workers, "W_obs=0")
+    r1 = run_all([(W_OBS, 1, s, kind) for s in seeds], args.workers, f"W_obs={W_OBS:g}")
     acc = compare(r0, r1)
     acc["passed"] = bool(acc["mean_difference"] > 0 and acc["p_ttest"] < 0.05 and acc["reached_b"] >= 0.95)
     results["acceptance"] = acc
@@ -161,7 +160,7 @@ def main() -> None:
 
     # 3. depth 3 vs depth 1 on the same seeds
     if not args.no_depth3:
-        r3 = run_all([(W_OBS, 3, s, kind, gs) for s in seeds], args.workers, "depth 3")
+        r3 = run_all([(W_OBS, 3, s, kind) for s in seeds], args.workers, "depth 3")
         d3 = compare(r1, r3)
         results["depth3_vs_depth1"] = d3
         show("lab, W_obs = 1.5: depth 3 vs depth 1", d3, "depth 1", "depth 3")
@@ -174,7 +173,7 @@ def main() -> None:
     rows: dict[str, dict[str, float]] = {}
     means, stds = [], []
     for w in ratios:
-        runs = run_all([(w, 1, 1000 + s, kind, gs) for s in range(args.ratio_runs)], args.workers, f"ratio {w:g}")
+        runs = run_all([(w, 1, 1000 + s, kind) for s in range(args.ratio_runs)], args.workers, f"ratio {w:g}")
         e = reductions(runs)
         means.append(float(e.mean()))
         stds.append(float(e.std(ddof=1)) if e.size > 1 else 0.0)

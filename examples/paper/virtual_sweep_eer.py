@@ -10,18 +10,17 @@ runs the particle filter with the paper's settings (1000 particles, P0 = diag(0.
 (2 deg)^2), 100 nT), and the planner bins its belief onto the map's 0.25 m cells
 (``belief="grid"``, the paper's choice), one arc of five 5 cm steps per action.
 
-The sweep is run twice, once per normalisation of the goal term (magopt.guidance.planners.eer):
-``arc`` (the default: progress per arc, the same trade-off on any map and mission) and
-``remaining`` (progress relative to the remaining distance). On this 8 m mission the
-paper's ratios 0-2 bend the path clearly only with ``remaining``; ``arc`` needs far
-larger ratios, and its one-arc look-ahead never sees the gradient ring from 3 m away.
+The sweep is run for each look-ahead in --horizons (steps: the problem's horizon is the
+EER planner's look-ahead, one arc per decision): the paper's 5 steps (one 0.25 m cell) and a
+longer one that can see the gradient ring from the path. The goal and information terms are
+the problem's, the same as DP's (magopt.guidance.planners.eer).
 
 Entropy reduction is ``H(start) - H(end)`` of the belief's position entropy (nats):
 positive means the belief ended more certain than it started.
 
-Writes to --out, for each normalisation G in (arc, remaining):
-  virtual_sweep_eer_G.png          paths over the map and the covariance trace over time
-  virtual_sweep_eer_G_entropy.png  entropy over time
+Writes to --out, for each horizon H in --horizons:
+  virtual_sweep_eer_hH.png          paths over the map and the covariance trace over time
+  virtual_sweep_eer_hH_entropy.png  entropy over time
 and prints a table per ratio.
 
 Run: MPLBACKEND=Agg python examples/paper/virtual_sweep_eer.py --out out/virtual_eer
@@ -49,9 +48,8 @@ def main() -> None:
     ap.add_argument("--ratios", default="0,0.5,1,2,4,8", help="W_obs/W_goal ratios (W_goal = 1)")
     ap.add_argument("--start", type=float, nargs=3, default=(-4.0, -3.0, 0.0), metavar=("X", "Y", "THETA_DEG"))
     ap.add_argument("--goal", type=float, nargs=2, default=(4.0, -3.0), metavar=("X", "Y"))
-    ap.add_argument("--goal-scale", choices=("arc", "remaining", "both"), default="both",
-                    help="normalisation(s) of the goal term (see magopt.guidance.planners.eer)")
-    ap.add_argument("--depth", type=int, default=1, help="EER look-ahead in arcs (1 = the paper)")
+    ap.add_argument("--horizons", default="5,20", help="look-aheads in steps, comma-separated (5 = the paper)")
+    ap.add_argument("--depth", type=int, default=1, help="arcs (decisions) the look-ahead is split into")
     ap.add_argument("--belief", choices=("grid", "particles"), default="grid")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--steps", type=int, default=500)
@@ -61,22 +59,22 @@ def main() -> None:
     m = mo.maps.builtin("gaussian")
     ratios = [float(r) for r in args.ratios.split(",")]
     start = (args.start[0], args.start[1], math.radians(args.start[2]))
-    scales = ("arc", "remaining") if args.goal_scale == "both" else (args.goal_scale,)
+    horizons = [int(h) for h in args.horizons.split(",")]
     print("entropy reduction = H(start) - H(end), nats (positive: the belief ended more certain)")
-    for gs in scales:
+    for hz in horizons:
         runs = []
-        for w in tqdm(ratios, desc=f"ratios ({gs})"):
-            prob = mo.GuidanceProblem(m, mo.Unicycle(), goal=tuple(args.goal), w_goal=1.0, w_obs=w)
+        for w in tqdm(ratios, desc=f"ratios (H = {hz})"):
+            prob = mo.GuidanceProblem(m, mo.Unicycle(), goal=tuple(args.goal), w_goal=1.0, w_obs=w, horizon=hz)
             pf = ParticleFilter(m, prob.vehicle, n=1000, sigma=100.0)
-            planner = EERPlanner(prob, belief=args.belief, depth=args.depth, goal_scale=gs)
+            planner = EERPlanner(prob, belief=args.belief, depth=min(args.depth, hz))
             runs.append(simulate(prob, planner, pf, start=start, steps=args.steps, rng=args.seed))
         labels = [f"W_obs/W_goal = {w:g}" for w in ratios]
-        plot.run_comparison(m, runs, labels, out / f"virtual_sweep_eer_{gs}.png",
-                            title=f"EER paths on the virtual scenario (goal term per {gs}, depth {args.depth}, "
+        plot.run_comparison(m, runs, labels, out / f"virtual_sweep_eer_h{hz}.png",
+                            title=f"EER paths on the virtual scenario (look-ahead {hz} steps, depth {args.depth}, "
                                   f"seed {args.seed})")
         plot.entropies({lab: [r] for lab, r in zip(labels, runs, strict=True)},
-                       out / f"virtual_sweep_eer_{gs}_entropy.png")
-        print(f"\ngoal_scale = {gs!r}")
+                       out / f"virtual_sweep_eer_h{hz}_entropy.png")
+        print(f"\nhorizon = {hz} steps")
         print(f"{'ratio':>6} {'reached':>8} {'steps':>6} {'path m':>7} {'min |r| m':>9} {'H start':>8} {'H end':>7} "
               f"{'reduction':>9} {'rmse':>6}")
         for w, r in zip(ratios, runs, strict=True):

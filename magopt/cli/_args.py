@@ -8,10 +8,14 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import Any
 
-from magopt.sim.scenario import Scenario
+from magopt.guidance.metrics import METRICS
+from magopt.sim.scenario import PRESETS, Scenario
 
-__all__ = ["add_problem_arguments", "floats", "names", "scenario_from_args"]
+__all__ = [
+    "add_problem_arguments", "fill_policy", "floats", "names", "preset_settings", "scenario_from_args", "with_preset",
+]
 
 
 def floats(text: str) -> list[float]:
@@ -77,9 +81,102 @@ def add_problem_arguments(p: argparse.ArgumentParser) -> None:
         help="initial filter std devs (m, m, deg); default 0.1 m x map scale, 2 deg",
     )
     p.add_argument("--actions", type=floats, default=None, help="yaw rates in deg/s, comma-separated")
-    p.add_argument("--metric", default="neg_logdet", help="Grammian metric (inv_det, neg_logdet, trace_inv, ...)")
+    p.add_argument("--metric", default="neg_logdet", choices=METRICS,
+                   help="Grammian metric (default neg_logdet; see magopt.guidance.metrics)")
     p.add_argument("--steps", type=int, default=None, help="maximum steps (default: 3x the straight-line steps)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    # --- issue 11B: presets and the magnetometer rate (flags left at their defaults take the preset's values)
+    p.add_argument("--preset", default=None, choices=sorted(PRESETS),
+                   help="a named mission (hardware: the paper's hardware run on the lab map, 0.2 m/s, yaw rates "
+                        "-10,0,10 deg/s, magnetometer 0.25 Hz raised to 0.5 Hz where informative); flags given "
+                        "explicitly override it")
+    p.add_argument("--sensor-rate", type=float, default=None, metavar="HZ",
+                   help="magnetometer reading rate, Hz (default: every step)")
+    p.add_argument("--sensor-rate-high", type=float, default=None, metavar="HZ",
+                   help="faster reading rate where the planner flags high information (adaptive rate), Hz")
+    p.set_defaults(_problem_defaults={a.dest: a.default for a in p._actions if a.dest != "help"})
+    # --- end issue 11B
+
+
+def preset_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """Return the flag values of ``--preset`` for the flags left at their defaults (CLI units: degrees).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed flags of :func:`add_problem_arguments`.
+
+    Returns
+    -------
+    dict
+        Flag destination to value, empty without ``--preset``: a flag given
+        explicitly (any value other than its default) keeps its value.
+    """
+    name = getattr(args, "preset", None)
+    if name is None:
+        return {}
+    ps = PRESETS[name]
+    flags: dict[str, Any] = {
+        "map": ps.get("map"), "goal": ps.get("goal"), "w_obs": ps.get("w_obs"), "w_goal": ps.get("w_goal"),
+        "horizon": ps.get("horizon"), "particles": ps.get("particles"), "sigma": ps.get("sigma"),
+        "speed": ps.get("speed"), "dt": ps.get("dt"), "sigma_xy": ps.get("sigma_xy"), "metric": ps.get("metric"),
+        "steps": ps.get("steps"), "sensor_rate": ps.get("sensor_rate"), "sensor_rate_high": ps.get("sensor_rate_high"),
+    }
+    if "sigma_theta" in ps:
+        flags["sigma_theta"] = math.degrees(ps["sigma_theta"])
+    if "start" in ps:
+        x, y, th = ps["start"]
+        flags["start"] = [x, y, math.degrees(th)]
+    if "p0_std" in ps:
+        sx, sy, sth = ps["p0_std"]
+        flags["p0"] = [sx, sy, math.degrees(sth)]
+    if "actions_deg" in ps:
+        flags["actions"] = list(ps["actions_deg"])
+    defaults: dict[str, Any] = getattr(args, "_problem_defaults", {})
+    return {
+        k: val for k, val in flags.items()
+        if val is not None and k in defaults and getattr(args, k) == defaults[k]
+    }
+
+
+def with_preset(args: argparse.Namespace) -> argparse.Namespace:
+    """Return a copy of the parsed flags with ``--preset`` applied (:func:`preset_settings`).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed flags.
+
+    Returns
+    -------
+    argparse.Namespace
+        The flags, the preset's values filled in where a flag was left at its default.
+    """
+    return argparse.Namespace(**{**vars(args), **preset_settings(args)})
+
+
+def fill_policy(text: str) -> str | float:
+    """Parse ``--fill``: ``nearest``, ``mask`` or a number of nT (the ``fill=`` policy of ``MagneticMap``).
+
+    Parameters
+    ----------
+    text : str
+        The flag's value.
+
+    Returns
+    -------
+    str or float
+        The policy.
+    """
+    if text in ("nearest", "mask"):
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--fill takes nearest, mask or a number of nT, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"--fill must be a finite number of nT, got {text!r}")
+    return value
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -95,11 +192,18 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     Scenario
         The mission, in SI units.
     """
+    args = with_preset(args)
     start = None if args.start is None else (args.start[0], args.start[1], math.radians(args.start[2]))
     p0 = None if args.p0 is None else (args.p0[0], args.p0[1], math.radians(args.p0[2]))
+    source: Any = args.map
+    if getattr(args, "fill", None) is not None:  # 14A: `run --fill` (NaN nodes of a map file)
+        from magopt.maps.builtin import resolve
+
+        source = resolve(args.map, fill=args.fill)
     return Scenario.from_map(
-        args.map, start=start, goal=args.goal, w_goal=args.w_goal, w_obs=args.w_obs, horizon=args.horizon,
+        source, start=start, goal=args.goal, w_goal=args.w_goal, w_obs=args.w_obs, horizon=args.horizon,
         metric=args.metric, sigma=args.sigma, speed=args.speed, dt=args.dt, sigma_xy=args.sigma_xy,
         sigma_theta=math.radians(args.sigma_theta), p0_std=p0, particles=args.particles, steps=args.steps,
         seed=args.seed, actions_deg=None if args.actions is None else tuple(args.actions),
+        sensor_rate=getattr(args, "sensor_rate", None), sensor_rate_high=getattr(args, "sensor_rate_high", None),
     )

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
+from magopt.cli._deprecated import deprecated_alias
 from magopt.experiments.bench import BenchConfig, BenchResult, run_bench
 
 __all__ = ["add_bench_parser", "main", "run_bench_cmd"]
@@ -20,6 +21,15 @@ def _print_summary(res: BenchResult) -> None:
     for name, ok, detail in res.targets:
         print(f"{'PASS' if ok else 'FAIL'}  {name}: {detail}")
     print("wrote " + ", ".join(str(f) for f in res.files))
+
+
+def _ints(flag: str, text: str) -> tuple[int, ...]:
+    from magopt.errors import InvalidInputError
+
+    try:
+        return tuple(int(x) for x in text.split(",") if x)
+    except ValueError as exc:
+        raise InvalidInputError(f"--{flag.replace('_', '-')} must be comma-separated integers, got {text!r}") from exc
 
 
 def run_bench_cmd(args: argparse.Namespace) -> int:
@@ -36,8 +46,19 @@ def run_bench_cmd(args: argparse.Namespace) -> int:
         Exit status 0.
     """
     cfg = BenchConfig.quick() if args.quick else BenchConfig()
-    if args.seeds is not None:
-        cfg = replace(cfg, seeds=int(args.seeds))
+    if args.runs is not None:
+        cfg = replace(cfg, seeds=int(args.runs))
+    # a part of the benchmark (e.g. only what one target needs): maps, horizons, methods, poses
+    if args.maps is not None:
+        cfg = replace(cfg, maps=tuple(x for x in args.maps.split(",") if x))
+    if args.methods is not None:
+        cfg = replace(cfg, methods=tuple(x for x in args.methods.split(",") if x))
+    if args.horizons is not None:
+        cfg = replace(cfg, horizons=_ints("horizons", args.horizons))
+    if args.closed_horizons is not None:
+        cfg = replace(cfg, closed_loop_horizons=_ints("closed_horizons", args.closed_horizons))
+    if args.states is not None:
+        cfg = replace(cfg, open_loop_states=int(args.states))
     res = run_bench(cfg, out=args.out, progress=True, resume=bool(args.resume))
     _print_summary(res)
     return 0
@@ -64,7 +85,17 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--quick", action="store_true", help="the one-minute version (fewer horizons, poses and seeds)")
     p.add_argument("--out", default="magopt-bench", help="output folder (default magopt-bench)")
-    p.add_argument("--seeds", type=int, default=None, help="closed-loop seeds (default 20; quick 3; 0 skips)")
+    p.add_argument("--runs", type=int, default=None,
+                   help="closed-loop runs (paired seeds) per method and horizon (default 20; quick 3; 0 skips)")
+    deprecated_alias(p, "--seeds", "--runs", type=int)
+    p.add_argument("--maps", default=None, help="comma-separated built-in maps (default gaussian,lab)")
+    p.add_argument("--horizons", default=None, help="open-loop horizons, comma-separated (default 3,5,8,10,15,20)")
+    p.add_argument("--closed-horizons", default=None,
+                   help="closed-loop horizons, comma-separated (default 3,5,8,10,15,20)")
+    p.add_argument("--methods", default=None,
+                   help="comma-separated methods (default all: dp-full,dp-pruned,nlp-shift,nlp-dp,nlp-multistart,"
+                        "nlp-shift-mx,nlp-shift-lbfgs)")
+    p.add_argument("--states", type=int, default=None, help="open-loop poses per map (default 30)")
     p.add_argument("--resume", action="store_true",
                    help="reuse the jobs an interrupted run with the same settings finished (OUT/cache/)")
     p.set_defaults(func=run_bench_cmd)

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from magopt.cli._deprecated import deprecated_alias
 from magopt.experiments.demo import run_demo
 
 __all__ = ["add_demo_parser", "run_demo_cmd"]
@@ -26,7 +27,8 @@ def add_demo_parser(subparsers: Any) -> argparse.ArgumentParser:
     """
     d = subparsers.add_parser("demo", help="the main job: compare planners on the built-in lab map")
     d.add_argument("--out", default="magopt-demo", help="output folder for figures and tables")
-    d.add_argument("--seeds", type=int, default=3, help="number of paired seeds (default 3)")
+    d.add_argument("--runs", type=int, default=3, help="number of runs (paired seeds) per planner (default 3)")
+    deprecated_alias(d, "--seeds", "--runs", type=int)
     d.add_argument("--quick", action="store_true", help="fewer particles and seeds (a smoke run)")
     d.set_defaults(func=run_demo_cmd)
     return d
@@ -45,4 +47,4 @@ def run_demo_cmd(args: argparse.Namespace) -> int:
     int
         Exit status 0.
     """
-    return run_demo(Path(args.out), seeds=args.seeds, quick=args.quick)
+    return run_demo(Path(args.out), seeds=args.runs, quick=args.quick)

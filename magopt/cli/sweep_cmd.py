@@ -8,7 +8,8 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from magopt.cli._args import add_problem_arguments, floats, names
+from magopt._atomic import check_output
+from magopt.cli._args import add_problem_arguments, floats, names, with_preset
 from magopt.errors import InvalidInputError
 from magopt.experiments.config import PlannerSpec, SweepConfig
 from magopt.experiments.runner import sweep
@@ -75,6 +76,7 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
     SweepConfig
         The configuration.
     """
+    args = with_preset(args)  # issue 11B: --preset fills the flags left at their defaults
     options: dict[str, dict[str, Any]] = {}
     for item in args.planner_option or []:
         name, sep, rest = item.partition(":")
@@ -104,7 +106,7 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
         start=start, start_heading_deg=0.0 if heading is None else heading, goal=args.goal,
         p0_std=p0, p0_std_heading_deg=2.0 if p0h is None else p0h,
         actions_deg=None if args.actions is None else tuple(args.actions), metric=args.metric,
-        steps=args.steps,
+        steps=args.steps, sensor_rate=args.sensor_rate, sensor_rate_high=args.sensor_rate_high,
     )
 
 
@@ -124,6 +126,9 @@ def run_sweep(args: argparse.Namespace) -> int:
     if args.w_obs is not None:
         raise InvalidInputError("--w-obs is set by --ratios in a sweep (W_obs = ratio x W_goal)")
     config = config_from_args(args)
+    check_output("--out", args.out, suffixes=(".nc",), make_folder=True)  # issue 13: outputs checked before any run
+    if args.table:
+        check_output("--table", args.table, suffixes=(".csv",), make_folder=True)
     ds = sweep(config, out=args.out, workers=args.workers, client=args.scheduler, resume=args.resume,
                chunk=args.chunk, progress=True)
     _print_summary(ds)

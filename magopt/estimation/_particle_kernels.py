@@ -1,5 +1,14 @@
 """Compiled kernels of the particle filter: the noisy unicycle step and the Gaussian map likelihood.
 
+The likelihood has two options, both decided once per filter: a particle in a
+masked cell (within the grid's bounds) gets a given log-likelihood ``floor_ll``
+(the field prior of :class:`magopt.estimation.likelihood.FieldPrior`, or
+``-inf`` for "impossible"), and the map's per-node standard error
+(:attr:`magopt.maps.grid.MagneticMap.std`, interpolated bilinearly on the node
+grid as :meth:`~magopt.maps.grid.MagneticMap.value_std` does) can be added to
+the sensor variance. The loop is compiled once per combination of options so
+the default (no map error) pays nothing for the other.
+
 Both run once per particle per step, so they are numba loops. They hold no map
 rule of their own: the inside-the-map test is :func:`magopt.maps._bicubic.in_valid_cell`
 (:meth:`~magopt.maps.grid.MagneticMap.contains` for one point) and the field is
@@ -18,7 +27,7 @@ import numba
 import numpy as np
 
 from magopt.maps._bicubic import cell_value, in_valid_cell, value_point
-from magopt.maps._cells import locate_lut, locate_search
+from magopt.maps._cells import locate, locate_lut, locate_search
 from magopt.maps.grid import MagneticMap
 
 __all__ = ["KernelData", "predict_kernel", "weigh_kernel"]
@@ -71,9 +80,11 @@ class KernelData:
 
 @numba.njit(cache=True, nogil=True)
 def predict_kernel(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    p, cth, sth, noise, std_xy, std_th, om_dt, v_dt, cells, lw_in, out, lw_out
+    p, cth, sth, noise, std_xy, std_th, om_dt, v_dt, cells, lw_in, out, lw_out, keep_masked
 ):
     """One noisy unicycle step of every particle; ``-inf`` log-weight for those outside the map.
+
+    Outside means outside the grid's bounds, or (unless ``keep_masked``) in a masked cell.
 
     The step of :meth:`magopt.estimation.vehicle.Unicycle.step` with noise
     ``noise * [std_xy, std_xy, std_th]``, heading wrapped to ``[-pi, pi)``.
@@ -98,6 +109,8 @@ def predict_kernel(  # type: ignore[no-untyped-def]  # pragma: no cover - compil
         Output particles.
     lw_out : ndarray, shape (N,)
         Output log-weights (``lw_in``, or ``-inf`` outside the map or already impossible).
+    keep_masked : bool
+        Keep particles in masked cells (they are weighed by the field prior in the update).
 
     Returns
     -------
@@ -119,7 +132,7 @@ def predict_kernel(  # type: ignore[no-untyped-def]  # pragma: no cover - compil
         # MagneticMap.contains: the bounds inline (the common early-out), the mask rule only on masked maps
         # (a call taking many arrays costs more than the arithmetic, even when it returns at once)
         ok = lw_in[k] > -np.inf and x >= xg[0] and x <= xg[-1] and y >= yg[0] and y <= yg[-1]
-        if ok and masked:
+        if ok and masked and not keep_masked:
             ok = in_valid_cell(xg, yg, xl, yl, iw, cp, cv, masked, x, y)
         if ok:
             lw_out[k] = lw_in[k]
@@ -129,17 +142,20 @@ def predict_kernel(  # type: ignore[no-untyped-def]  # pragma: no cover - compil
     return alive
 
 
-@numba.njit(cache=True, nogil=True)
-def weigh_kernel(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth, lw_out
+def weigh_kernel(  # type: ignore[no-untyped-def]
+    p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth, lw_out, floor_ll, std,
+    prior_var,
 ):
     """Prior log-weights plus the Gaussian log-likelihood of one reading at every particle.
 
     ``lw_out = lw_in - (z - h)^2 / (2 sigma^2) - log_norm`` with ``h`` the anomaly,
     plus the heading model ``hc cos + hs sin`` (mode 1: at each particle's
     heading, ``cth[k], sth[k]``; mode 2: at one heading, ``cth[0], sth[0]``;
-    mode 0: none). ``-inf`` outside the map, for impossible particles, and
-    where the result is NaN.
+    mode 0: none). With a map standard-error grid ``std`` (not empty) the
+    variance is ``sigma^2 + s(x)^2``, ``s`` the bilinear interpolation of
+    ``std`` on the node grid (``prior_var`` where that is NaN).
+    ``lw_in + floor_ll`` in masked cells within the grid's bounds; ``-inf``
+    outside the bounds, for impossible particles, and where the result is NaN.
 
     Parameters
     ----------
@@ -164,18 +180,69 @@ def weigh_kernel(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
         Heading cosines and sines.
     lw_out : ndarray, shape (N,)
         Output log-weights.
+    floor_ll : float
+        Log-likelihood of the reading in a masked cell (``-inf``: impossible).
+    std : ndarray, shape (ny, nx) or (0, 0)
+        Per-node map standard error, nT; empty for none.
+    prior_var : float
+        Variance used where ``std`` is NaN (the field prior's), nT^2.
+
+    Returns
+    -------
+    int
+        Number of possible particles weighed by ``floor_ll`` (in masked cells).
     """
-    # the loop is compiled twice: free of the binary-search branch when neither axis
-    # needs it (the common case; the branch alone costs ~20 % of the step)
-    if tab_a[5][0] == 0 and tab_a[5][1] == 0:
-        _weigh_loop(p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth, lw_out, True)
-    else:
-        _weigh_loop(p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth, lw_out, False)
+    # one compiled loop per option set, each compiled on first use only (a cold start pays for
+    # the variant it runs): free of the binary-search branch when neither axis needs it (the
+    # common case; the branch alone costs ~20 % of the step), and of the map error
+    lut = bool(tab_a[5][0] == 0 and tab_a[5][1] == 0)
+    kernel = _WEIGH[(lut, std.shape[0] > 0)]
+    return kernel(p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth, lw_out,
+                  floor_ll, std, prior_var)  # fmt: skip
+
+
+# The four compiled weigh loops (the switches are constants in each; see weigh_kernel).
+@numba.njit(cache=True, nogil=True)
+def _weigh_lut(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+    p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth, lw_out, floor_ll, std,
+    prior_var,
+):
+    return _weigh_loop(p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth,
+                       lw_out, floor_ll, std, prior_var, True, False)  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def _weigh_any(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+    p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth, lw_out, floor_ll, std,
+    prior_var,
+):
+    return _weigh_loop(p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth,
+                       lw_out, floor_ll, std, prior_var, False, False)  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def _weigh_lut_std(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+    p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth, lw_out, floor_ll, std,
+    prior_var,
+):
+    return _weigh_loop(p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth,
+                       lw_out, floor_ll, std, prior_var, True, True)  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def _weigh_any_std(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+    p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth, lw_out, floor_ll, std,
+    prior_var,
+):
+    return _weigh_loop(p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth,
+                       lw_out, floor_ll, std, prior_var, False, True)  # fmt: skip
+
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _weigh_loop(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth, lw_out, lut_only
+    p, lw_in, z, inv_sigma, log_norm, cells, tab_a, tab_c, tab_s, shared, mode, cth, sth, lw_out, floor_ll, std,
+    prior_var, lut_only, use_std,
 ):
     xg, yg, xl, yl, iw, cp, cv, masked = cells
     abx, aby, axl, ayl, aiw, acp, acoef = tab_a
@@ -183,14 +250,21 @@ def _weigh_loop(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
     sbx, sby, sxl, syl, siw, scp, scoef = tab_s
     # loop invariants as scalars (loads from argument arrays may alias lw_out and stay in the loop)
     cap_x, cap_y, iw_x, iw_y = acp[0], acp[1], aiw[0], aiw[1]
+    sig2 = 1.0 / (inv_sigma * inv_sigma)
+    half_log_2pi = 0.5 * np.log(2.0 * np.pi)
+    floored = 0
     for k in range(p.shape[0]):
         px = p[k, 0]
         py = p[k, 1]
-        ok = lw_in[k] > -np.inf and px >= xg[0] and px <= xg[-1] and py >= yg[0] and py <= yg[-1]
-        if ok and masked:
-            ok = in_valid_cell(xg, yg, xl, yl, iw, cp, cv, masked, px, py)
-        if not ok:
+        if not lw_in[k] > -np.inf:
             lw_out[k] = -np.inf
+            continue
+        if not (px >= xg[0] and px <= xg[-1] and py >= yg[0] and py <= yg[-1]):
+            lw_out[k] = -np.inf
+            continue
+        if masked and not in_valid_cell(xg, yg, xl, yl, iw, cp, cv, masked, px, py):
+            lw_out[k] = lw_in[k] + floor_ll
+            floored += 1
             continue
         if lut_only:
             i = locate_lut(abx, axl, iw_x, px)
@@ -210,6 +284,26 @@ def _weigh_loop(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
                 hc = value_point(cbx, cby, cxl, cyl, ciw, ccp, ccoef, px, py)
                 hs = value_point(sbx, sby, sxl, syl, siw, scp, scoef, px, py)
             h += hc * cth[q] + hs * sth[q]
-        r = (z - h) * inv_sigma
-        val = lw_in[k] - 0.5 * r * r - log_norm
+        if use_std:
+            # bilinear interpolation of the node standard errors on the node grid (MagneticMap.value_std)
+            a = locate(xg, xl, iw[0], cp[0], px)
+            b = locate(yg, yl, iw[1], cp[1], py)
+            s = (px - xg[a]) / (xg[a + 1] - xg[a])
+            t = (py - yg[b]) / (yg[b + 1] - yg[b])
+            sd = (1.0 - t) * ((1.0 - s) * std[b, a] + s * std[b, a + 1]) + t * (
+                (1.0 - s) * std[b + 1, a] + s * std[b + 1, a + 1]
+            )
+            var = sig2 + (sd * sd if sd == sd else prior_var)
+            val = lw_in[k] - 0.5 * (z - h) * (z - h) / var - 0.5 * np.log(var) - half_log_2pi
+        else:
+            r = (z - h) * inv_sigma
+            val = lw_in[k] - 0.5 * r * r - log_norm
         lw_out[k] = val if val > -np.inf else -np.inf  # NaN (or overflow) -> impossible
+    return floored
+
+
+
+#: The compiled weigh loops by (lookup tables on both axes, map standard error used).
+_WEIGH = {
+    (True, False): _weigh_lut, (False, False): _weigh_any, (True, True): _weigh_lut_std, (False, True): _weigh_any_std,
+}

@@ -10,7 +10,7 @@ applied yaw rate, then :meth:`Filter.update` with a scalar magnetometer reading.
 Events
 ------
 What happened to the belief in a step is one :class:`FilterEvent`, the most
-significant of the step, ordered ``NONE < RESAMPLED < TRUNCATED < RECOVERED``;
+significant of the step, ordered ``NONE < OFF_MAP < RESAMPLED < TRUNCATED < RECOVERED``;
 the counts since the last initialisation are one :class:`FilterEvents` (a field
 a filter never produces stays 0). A filter keeps both in an :class:`EventLog`.
 
@@ -78,16 +78,19 @@ RECOVERY_THETA0 = math.radians(2.0)
 class FilterEvent(enum.IntEnum):
     """The most significant thing that happened to a filter in a step.
 
-    Ordered by significance: ``NONE < RESAMPLED < TRUNCATED < RECOVERED``.
-    ``RESAMPLED``: the particles were resampled; ``TRUNCATED``: probability
+    Ordered by significance: ``NONE < OFF_MAP < RESAMPLED < TRUNCATED < RECOVERED``.
+    ``OFF_MAP``: part of the belief lay in masked cells and was weighed by the
+    field prior (:class:`~magopt.estimation.likelihood.FieldPrior`) instead of
+    the map; ``RESAMPLED``: the particles were resampled; ``TRUNCATED``: probability
     mass diffused out of a grid filter's window; ``RECOVERED``: the weights were
     degenerate and the belief was re-spread (see the module notes).
     """
 
     NONE = 0
-    RESAMPLED = 1
-    TRUNCATED = 2
-    RECOVERED = 3
+    OFF_MAP = 1
+    RESAMPLED = 2
+    TRUNCATED = 3
+    RECOVERED = 4
 
 
 @dataclass(frozen=True)
@@ -114,6 +117,11 @@ class FilterEvents:
         Readings that stayed impossible everywhere even after recovery.
     truncations : int
         Steps in which more than ``1e-9`` of the mass left a grid filter's window.
+    off_map : int
+        Updates in which part of the belief (particles, or cells with mass)
+        lay in masked cells and was weighed by the field prior instead of the
+        map (``off_map="prior"``, the default); with ``off_map="impossible"``
+        that probability is discarded instead and this stays 0.
     """
 
     resampled: int = 0
@@ -122,6 +130,7 @@ class FilterEvents:
     uniform_fills: int = 0
     dropped_readings: int = 0
     truncations: int = 0
+    off_map: int = 0
 
     def as_dict(self) -> dict[str, int]:
         """Return the counts by name.

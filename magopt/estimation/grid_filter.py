@@ -34,8 +34,12 @@ anywhere in the cell, the map linearised over it
 (:func:`~magopt.estimation.likelihood.cell_reading_std`) (``cell_likelihood=False``
 gives the cell-centre likelihood ``s = sigma``).
 
-**The map is the support.** Cells whose position is outside the map (or in a
-masked cell) have probability zero, after every motion update.
+**The grid is the support; masked cells are unknown field.** Cells outside
+the grid's bounds have probability zero after every motion update; cells in
+masked map cells are weighed by the field prior, as in the particle filter
+(``off_map="prior"``, counted in ``events.off_map``; ``"impossible"``: zero).
+``map_std=True`` adds the map's standard error to the variance
+(:mod:`magopt.estimation.likelihood`).
 
 **Degenerate weights.** When no mass is left (every occupied cell left the
 map, or a reading is impossible everywhere) the filter does not crash and
@@ -73,13 +77,14 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
-from scipy.special import erf
 
 from magopt import _validate
 from magopt.errors import InvalidInputError, MagoptError, OutsideMapError
 from magopt.estimation.filtering import PAPER_P0, EventLog, FilterEvent, FilterEvents, recovery_covariance
 from magopt.estimation.grid_belief import GridBelief, as_cell, diffuse, discrete_gaussian, shift_cells
-from magopt.estimation.likelihood import cell_reading_std
+from magopt.estimation.grid_window import heading_layer_masses, recentre_shift
+from magopt.estimation.likelihood import OFF_MAP_POLICIES, FieldPrior, check_map_std, reading_log_likelihood
+from magopt.estimation.map_sampling import in_support
 from magopt.estimation.vehicle import Unicycle, wrap_angle
 from magopt.maps.grid import MagneticMap
 from magopt.rng import RngLike, as_generator
@@ -132,11 +137,15 @@ class GridFilter:
         and the centre likelihood overstates what a 100 nT reading reveals.
     rng : numpy.random.Generator or int or None
         Accepted for interface parity; the grid filter draws no random numbers.
+    off_map : {"prior", "impossible"}
+        Masked cells: weighed by the field prior (default) or impossible.
+    map_std : bool
+        Add the map's standard error to the variance (needs ``map.has_std``).
 
     Raises
     ------
     InvalidInputError
-        A parameter out of range.
+        A parameter out of range, or ``map_std=True`` without ``map.has_std``.
     """
 
     def __init__(
@@ -152,6 +161,8 @@ class GridFilter:
         mass_floor: float = 1e-12,
         cell_likelihood: bool = True,
         rng: RngLike = None,
+        off_map: str = "prior",
+        map_std: bool = False,
     ) -> None:
         if not isinstance(map, MagneticMap):
             raise InvalidInputError(f"map must be a MagneticMap, got {type(map).__name__}")
@@ -161,10 +172,7 @@ class GridFilter:
         dx, dy = as_cell(max(map.spacing) if cell is None else cell)
         if shape is None:
             ex, ey = map.extent
-            shape = (
-                min(2 * math.ceil(ey / dy) + 1, _MAX_WINDOW),
-                min(2 * math.ceil(ex / dx) + 1, _MAX_WINDOW),
-            )
+            shape = (min(2 * math.ceil(ey / dy) + 1, _MAX_WINDOW), min(2 * math.ceil(ex / dx) + 1, _MAX_WINDOW))
         try:
             ny, nx = shape
         except (TypeError, ValueError):
@@ -177,6 +185,8 @@ class GridFilter:
         fl = _validate.finite("mass_floor", mass_floor, low=0.0)
         if not fl < 1e-3:
             raise InvalidInputError(f"mass_floor must be in [0, 1e-3), got {mass_floor!r}")
+        self._off_map = _validate.choice("off_map", off_map, OFF_MAP_POLICIES)
+        self._map_std = check_map_std(map, map_std)
         self._map = map
         self._vehicle = vehicle
         self._sigma = s
@@ -188,6 +198,7 @@ class GridFilter:
         self._floor = fl
         self._cell_likelihood = cell_likelihood
         self._rng = as_generator(rng)
+        self._prior = FieldPrior.of(map, self._use_heading)
         self._p: NDArray[np.float64] | None = None
         self._origin = np.zeros(2)
         self._off = np.zeros((self._nh, 2))
@@ -231,6 +242,21 @@ class GridFilter:
     def initialized(self) -> bool:
         """Whether a belief exists."""
         return self._p is not None
+
+    @property
+    def off_map(self) -> str:
+        """What happens to mass in masked cells: ``"prior"`` or ``"impossible"``."""
+        return self._off_map
+
+    @property
+    def uses_map_std(self) -> bool:
+        """Whether the likelihood variance includes the map's standard error."""
+        return self._map_std
+
+    @property
+    def field_prior(self) -> FieldPrior:
+        """The field prior weighing masked cells (mean nT, variance nT^2)."""
+        return self._prior
 
     @property
     def events(self) -> FilterEvents:
@@ -277,7 +303,8 @@ class GridFilter:
         Parameters
         ----------
         pose : array_like, shape (3,)
-            Mean ``[x, y, theta]``; the position must be inside the map.
+            Mean ``[x, y, theta]``; the position must be inside the map (with
+            ``off_map="prior"`` a masked cell will do).
         cov : array_like, shape (3, 3), optional
             Covariance (m^2, rad^2); default the paper's ``P0 = diag(0.1^2,
             0.1^2, (2 deg)^2)``. Position-heading correlations are ignored.
@@ -291,10 +318,11 @@ class GridFilter:
         """
         mu = _validate.pose("pose", pose)
         c = PAPER_P0.copy() if cov is None else _validate.covariance("cov", cov, 3)
-        if not bool(self._map.contains(mu[None, :2])[0]):
+        if not bool(in_support(self._map, mu[None, :2], self._off_map == "prior")[0]):
             (x0, x1), (y0, y1) = self._map.bounds
             raise OutsideMapError(
                 f"pose position {mu[:2].tolist()} is outside the map x=[{x0:g}, {x1:g}], y=[{y0:g}, {y1:g}] m"
+                + (" (or in a masked cell; off_map='prior' allows those)" if self._off_map == "impossible" else "")
             )
         self._log.reset()
         if not self._spread(mu, 0.5 * (c + c.T)):
@@ -350,11 +378,10 @@ class GridFilter:
         prev = (p, self._origin, self._off, self._theta, self._pth)
         th = self._headings()
         self._off = self._off + v * dt * np.column_stack([np.cos(th), np.sin(th)])
+        self._theta = float(wrap_angle(self._theta + om * dt))
         if self._nh == 1:
-            self._theta = float(wrap_angle(self._theta + om * dt))
             self._pth += veh.sigma_theta**2
         else:
-            self._theta = float(wrap_angle(self._theta + om * dt))
             dth = 2.0 * math.pi / self._nh
             var = (veh.sigma_theta / dth) ** 2
             if var > 0:
@@ -367,8 +394,8 @@ class GridFilter:
         if before > 0 and (before - after) > 1e-9 * before:
             self._log.count("truncations", FilterEvent.TRUNCATED)
         good = p
-        p = p * self._inside_mask(p)
-        if not float(p.sum()) > 0:
+        inside = p * self._inside_mask(p)  # within the grid's bounds (off_map="impossible": in valid cells)
+        if not float(inside.sum()) > 0:
             self._log.count("degenerate")
             if float(good.sum()) > 0:
                 self._commit(good)
@@ -377,7 +404,7 @@ class GridFilter:
                 mean, cov = self._moved(prev, om * dt, v * dt)
             self._recover(mean, cov)
             return
-        self._commit(p)
+        self._commit(inside)
 
     def _moved(
         self, prev: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float, float], dth: float,
@@ -466,11 +493,12 @@ class GridFilter:
         xc, yc = self._centres()
         return np.column_stack([xc[i] + self._off[k, 0], yc[j] + self._off[k, 1]])
 
-    def _inside_mask(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _inside_mask(self, p: NDArray[np.float64], valid_only: bool = False) -> NDArray[np.float64]:
         k, j, i = self._active(p)
         mask = np.zeros_like(p)
         if k.size:
-            mask[k, j, i] = self._map.contains(self._positions(k, j, i)).astype(float)
+            keep = self._off_map == "prior" and not valid_only
+            mask[k, j, i] = in_support(self._map, self._positions(k, j, i), keep).astype(float)
         return mask
 
     def _roll_layers(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -484,20 +512,8 @@ class GridFilter:
         return out
 
     def _recentre(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
-        tot = float(p.sum())
-        if not tot > 0:
-            return p
-        ny, nx = self._shape
-        lm = p.sum(axis=(1, 2))
-        mi = float(np.sum(p.sum(axis=1) @ (np.arange(nx) + 0.5))) / tot + float(lm @ self._off[:, 0]) / (
-            tot * self._cell[0]
-        )
-        mj = float(np.sum(p.sum(axis=2) @ (np.arange(ny) + 0.5))) / tot + float(lm @ self._off[:, 1]) / (
-            tot * self._cell[1]
-        )
-        si = round(mi - nx / 2.0)
-        sj = round(mj - ny / 2.0)
-        if abs(si) <= 1 and abs(sj) <= 1:
+        si, sj = recentre_shift(p, self._off, self._cell)
+        if si == 0 and sj == 0:
             return p
         self._origin = self._origin + np.array([si * self._cell[0], sj * self._cell[1]])
         return shift_cells(p, -sj, -si)
@@ -509,13 +525,12 @@ class GridFilter:
         th: NDArray[np.float64] | float | None = None
         if self._use_heading:
             th = self._headings()[k] if heading is None else heading
-        h = self._map.value(xy, heading=th, outside="nan")
-        sg = np.full(h.shape, self._sigma)
-        if self._cell_likelihood:
-            sg = cell_reading_std(self._sigma, self._map.gradient(xy, outside="nan"), self._cell)
-        r = (z - h) / sg
-        ll = -0.5 * r * r - np.log(sg)
-        ll[~np.isfinite(ll)] = -math.inf
+        ll, off = reading_log_likelihood(
+            self._map, xy, z, self._sigma, heading=th, cell=self._cell if self._cell_likelihood else None,
+            map_std=self._map_std, prior=self._prior if self._off_map == "prior" else None,
+        )  # fmt: skip
+        if off:
+            self._log.count("off_map", FilterEvent.OFF_MAP)
         mx = float(np.max(ll)) if ll.size else -math.inf
         if mx == -math.inf:
             return None
@@ -526,7 +541,7 @@ class GridFilter:
         out[k, j, i] = w
         return out
 
-    def _spread(self, mu: NDArray[np.float64], c: NDArray[np.float64]) -> bool:
+    def _spread(self, mu: NDArray[np.float64], c: NDArray[np.float64], valid_only: bool = False) -> bool:
         """Put a Gaussian around ``mu`` into a window centred on it; False if no mass lands in the map."""
         ny, nx = self._shape
         dx, dy = self._cell
@@ -542,25 +557,14 @@ class GridFilter:
             return False
         pos = np.asarray(g.prob[0])
         sd = math.sqrt(max(float(c[2, 2]), 0.0))
+        self._theta = float(wrap_angle(mu[2]))
         if self._nh == 1:
-            self._theta = float(wrap_angle(mu[2]))
             self._pth = float(c[2, 2])
             p = pos[None].copy()
         else:
-            self._theta = float(wrap_angle(mu[2]))
-            dth = 2.0 * math.pi / self._nh
-            r = wrap_angle(dth * np.arange(self._nh))
-            if sd == 0:
-                hm = np.zeros(self._nh)
-                hm[0] = 1.0
-            else:
-                hm = np.zeros(self._nh)
-                for wrap in (-2 * math.pi, 0.0, 2 * math.pi):
-                    a = (r + wrap - dth / 2) / (sd * math.sqrt(2.0))
-                    b = (r + wrap + dth / 2) / (sd * math.sqrt(2.0))
-                    hm += 0.5 * (erf(b) - erf(a))
+            hm = heading_layer_masses(sd, self._nh)
             p = hm[:, None, None] * pos[None]
-        p = p * self._inside_mask(p)
+        p = p * self._inside_mask(p, valid_only)
         if not float(p.sum()) > 0:
             return False
         self._commit(p)
@@ -577,7 +581,7 @@ class GridFilter:
         if self._nh == 1:
             self._pth = max(self._pth, (math.pi / 2) ** 2)
         p = np.ones((self._nh, ny, nx))
-        p = p * self._inside_mask(p)
+        p = p * self._inside_mask(p, True)
         if not float(p.sum()) > 0:  # pragma: no cover - the window always holds map cells
             raise MagoptError("the grid window holds no valid map cell")
         self._commit(p)
@@ -586,10 +590,11 @@ class GridFilter:
         c = recovery_covariance(cov, self._cell, self._inflation)
         self._log.count("recovered", FilterEvent.RECOVERED)
         centre = mean.copy()
-        if not bool(self._map.contains(centre[None, :2])[0]):
-            (x0, x1), (y0, y1) = self._map.bounds
-            centre[0] = min(max(centre[0], x0), x1)
-            centre[1] = min(max(centre[1], y0), y1)
-        if not self._spread(centre, c):
+        if not bool(self._map.contains(centre[None, :2])[0]):  # re-localise around the nearest valid node
+            gx, gy = np.meshgrid(self._map.x, self._map.y)
+            d = np.where(self._map.valid, np.hypot(gx - centre[0], gy - centre[1]), np.inf)
+            j, i = np.unravel_index(int(np.argmin(d)), d.shape)
+            centre[0], centre[1] = gx[j, i], gy[j, i]
+        if not self._spread(centre, c, valid_only=True):
             self._log.count("uniform_fills")
             self._fill_uniform(centre[:2], float(centre[2]))

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from magopt.estimation.vehicle import wrap_angle
 from magopt.maps.grid import MagneticMap
 
-__all__ = ["MIN_ACCEPT", "gaussian_in_map", "uniform_in_map"]
+__all__ = ["MIN_ACCEPT", "gaussian_in_map", "in_support", "uniform_in_map"]
 
 _ROUNDS = 20  # redraw rounds
 #: Below this fraction of a Gaussian's samples inside the map, drawing gives up on the rest.
@@ -37,7 +37,13 @@ MIN_ACCEPT = 1e-3
 
 
 def gaussian_in_map(
-    m: MagneticMap, mean: NDArray[np.float64], cov: NDArray[np.float64], n: int, rng: np.random.Generator
+    m: MagneticMap,
+    mean: NDArray[np.float64],
+    cov: NDArray[np.float64],
+    n: int,
+    rng: np.random.Generator,
+    *,
+    bounds_only: bool = False,
 ) -> tuple[NDArray[np.float64], int]:
     """Draw poses from ``N(mean, cov)`` inside the map, redrawing those outside.
 
@@ -53,6 +59,9 @@ def gaussian_in_map(
         Number of samples wanted.
     rng : numpy.random.Generator
         Source of the draws.
+    bounds_only : bool
+        The support is the grid's bounds (masked cells included) instead of
+        the valid cells.
 
     Returns
     -------
@@ -74,7 +83,7 @@ def gaussian_in_map(
             break
         k = min(math.ceil(1.2 * need / max(accept, MIN_ACCEPT)) + 8, 1000 * n)
         s = mean + rng.standard_normal((k, 3)) @ root.T
-        ok = s[m.contains(s[:, :2])]
+        ok = s[in_support(m, s[:, :2], bounds_only)]
         drawn += k
         accept = max(ok.shape[0], 1) / k
         chunks.append(ok[:need])
@@ -84,6 +93,30 @@ def gaussian_in_map(
     out = np.concatenate(chunks) if chunks else np.zeros((0, 3))
     out[:, 2] = wrap_angle(out[:, 2])
     return out, n - out.shape[0]
+
+
+def in_support(m: MagneticMap, xy: NDArray[np.float64], bounds_only: bool) -> NDArray[np.bool_]:
+    """Return whether positions are in a belief's support on the map.
+
+    Parameters
+    ----------
+    m : MagneticMap
+        The map.
+    xy : ndarray, shape (N, 2)
+        Positions, metres.
+    bounds_only : bool
+        The support is the grid's bounds, masked cells included (a filter's
+        ``off_map="prior"``); otherwise the valid cells (:meth:`~magopt.maps.grid.MagneticMap.contains`).
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
+        In the support.
+    """
+    if not bounds_only:
+        return m.contains(xy)
+    (x0, x1), (y0, y1) = m.bounds
+    return np.asarray((xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1))
 
 
 def uniform_in_map(m: MagneticMap, n: int, rng: np.random.Generator) -> NDArray[np.float64]:

@@ -20,15 +20,39 @@ One filter step follows the particle filter of Thrun, Burgard and Fox,
 Weights live in log space and are renormalised with a log-sum-exp after every
 update, so adding a constant to every log-weight changes nothing.
 
-The map is the support of the belief
-------------------------------------
-A particle outside the map (:meth:`magopt.maps.grid.MagneticMap.contains` is
-``False``: outside the grid or in a masked cell) cannot be explained by the
-map; it gets log-weight ``-inf`` as soon as it leaves (in :meth:`ParticleFilter.predict`)
-and keeps it until it is resampled away. Particles are *drawn* inside the map:
-:meth:`~ParticleFilter.initialize` redraws samples of its Gaussian that fall
-outside (so the prior is the Gaussian truncated to the map), and
+The grid is the support of the belief; masked cells are unknown field
+---------------------------------------------------------------------
+A particle outside the grid's bounds cannot be explained by the map; it gets
+log-weight ``-inf`` as soon as it leaves (in :meth:`ParticleFilter.predict`)
+and keeps it until it is resampled away. A masked cell (no survey reading was
+near it) is different: the vehicle can be there (the edge of the surveyed
+strip, an unsurveyed doorway), only the field is unknown. With
+``off_map="prior"`` (the default) a particle in a masked cell is weighed by
+the field prior :class:`~magopt.estimation.likelihood.FieldPrior`, ``N(z;
+mu_f, s_f^2 + sigma^2)`` with ``mu_f``, ``s_f^2`` the mean and variance of the
+map's valid node values: no tuning constant, and such a particle loses to any
+particle the map explains and survives when none does, so the filter does not
+collapse at masked edges. Every update that weighs particles this way is
+counted (``events.off_map``, step event ``OFF_MAP``). ``off_map="impossible"``
+gives masked cells log-weight ``-inf`` too (the rule before; a true vehicle in
+a masked cell then kills every particle near it). The bounds stay hard because
+the prior there is worse than nothing (measured: on maps built from robot logs
+the field prior outside the grid let clouds slide off the map wherever the
+map's error exceeded about 2.7 sigma, 0.17 m -> 1.6 m RMSE on a held-out run).
+
+Particles are *drawn* inside the support: :meth:`~ParticleFilter.initialize`
+redraws samples of its Gaussian that fall outside it (outside the bounds, and
+with ``off_map="impossible"`` in masked cells), and
 :meth:`~ParticleFilter.initialize_uniform` samples valid cells only.
+
+Map uncertainty
+---------------
+A map built from a survey knows its field only to a standard error
+``sigma_map(x)`` (:attr:`magopt.maps.grid.MagneticMap.std`, filled by
+:func:`magopt.maps.survey.build_map`). With ``map_std=True`` the likelihood
+variance is ``sigma^2 + sigma_map(x)^2``, ``sigma_map`` interpolated
+bilinearly between the nodes (:meth:`~magopt.maps.grid.MagneticMap.value_std`):
+where the map is uncertain a reading counts for less.
 
 Degenerate weights and recovery
 -------------------------------
@@ -77,25 +101,33 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from magopt import _validate
-from magopt.errors import InvalidInputError, MagoptError, OutsideMapError
+from magopt._resources import check_memory
+from magopt.errors import InvalidInputError, MagoptError, MagoptWarning, OutsideMapError
 from magopt.estimation._particle_kernels import KernelData, predict_kernel, weigh_kernel
 from magopt.estimation.belief import ParticleBelief
 from magopt.estimation.filtering import PAPER_P0, EventLog, FilterEvent, FilterEvents, recovery_covariance
-from magopt.estimation.map_sampling import MIN_ACCEPT, gaussian_in_map, uniform_in_map
+from magopt.estimation.likelihood import OFF_MAP_POLICIES, FieldPrior, check_map_std
+from magopt.estimation.map_sampling import MIN_ACCEPT, gaussian_in_map, in_support, uniform_in_map
 from magopt.estimation.resample import effective_sample_size, logsumexp, normalize_kernel, systematic_kernel
 from magopt.estimation.vehicle import Unicycle
 from magopt.maps.grid import MagneticMap
 from magopt.rng import RngLike, as_generator
 
-__all__ = ["PAPER_P0", "ParticleFilter"]
+__all__ = ["OFF_MAP_POLICIES", "PAPER_P0", "ParticleFilter"]
 
 _NO_HEADING = np.zeros(1)
+_NO_STD = np.zeros((0, 0))
+# issue 13: bytes per particle while a filter runs (poses, weights, resampling and proposal copies), and the
+# count below which a warning says the filter cannot represent its uncertainty
+_BYTES_PER_PARTICLE = 160
+_FEW_PARTICLES = 10
 
 
 class ParticleFilter:
@@ -128,11 +160,19 @@ class ParticleFilter:
         :meth:`update`.
     recovery_inflation : float
         Factor ``k >= 1`` on the recovery covariance (see the module notes).
+    off_map : {"prior", "impossible"}
+        Particles in masked cells: weighed by the field prior (default) or
+        impossible (see the module notes).
+    map_std : bool
+        Add the map's per-node standard error to the sensor variance
+        (``sigma^2 + sigma_map(x)^2``); the map must carry one
+        (:attr:`~magopt.maps.grid.MagneticMap.has_std`).
 
     Raises
     ------
     InvalidInputError
-        A parameter out of range or of the wrong type.
+        A parameter out of range or of the wrong type, or ``map_std=True`` on
+        a map without a standard-error grid.
     """
 
     def __init__(
@@ -145,16 +185,30 @@ class ParticleFilter:
         resample_threshold: float = 0.5,
         use_heading: bool = True,
         recovery_inflation: float = 4.0,
+        off_map: str = "prior",
+        map_std: bool = False,
     ) -> None:
         if not isinstance(map, MagneticMap):
             raise InvalidInputError(f"map must be a MagneticMap, got {type(map).__name__}")
         if not isinstance(vehicle, Unicycle):
             raise InvalidInputError(f"vehicle must be a Unicycle, got {type(vehicle).__name__}")
         self._n = _validate.integer("n", n, 1)
+        # --- issue 13: refuse what cannot fit, warn on a degenerate filter
+        check_memory(f"a particle filter of {self._n} particles", _BYTES_PER_PARTICLE * self._n,
+                     hint="use fewer particles")
+        if self._n < _FEW_PARTICLES:
+            warnings.warn(
+                f"a particle filter of {self._n} particle{'s' if self._n > 1 else ''} cannot represent its own "
+                "uncertainty: tr(P) and the entropy are (near) zero whatever the error; use hundreds of particles",
+                MagoptWarning, stacklevel=2,
+            )
+        # --- end issue 13
         s = _validate.positive("sigma (the magnetometer noise in nT)", sigma)
         thr = _validate.finite("resample_threshold", resample_threshold, low=0.0, high=1.0)
         use_heading = _validate.flag("use_heading", use_heading)
         k = _validate.finite("recovery_inflation", recovery_inflation, low=1.0)
+        self._off_map = _validate.choice("off_map", off_map, OFF_MAP_POLICIES)
+        self._std = np.ascontiguousarray(map.std, dtype=np.float64) if check_map_std(map, map_std) else _NO_STD
         self._map = map
         self._vehicle = vehicle
         self._sigma = s
@@ -202,6 +256,21 @@ class ParticleFilter:
     def recovery_inflation(self) -> float:
         """Factor on the recovery covariance."""
         return self._inflation
+
+    @property
+    def off_map(self) -> str:
+        """What happens to particles in masked cells: ``"prior"`` or ``"impossible"``."""
+        return self._off_map
+
+    @property
+    def uses_map_std(self) -> bool:
+        """Whether the likelihood variance includes the map's standard error."""
+        return self._std.size > 0
+
+    @functools.cached_property
+    def field_prior(self) -> FieldPrior:
+        """The field prior weighing particles in masked cells (mean nT, variance nT^2)."""
+        return FieldPrior.of(self._map, self._use_heading)
 
     @property
     def uses_heading(self) -> bool:
@@ -279,7 +348,7 @@ class ParticleFilter:
         ----------
         pose : array_like, shape (3,)
             Mean ``[x, y, theta]``, metres and radians; the position must be
-            inside the map.
+            inside the map (with ``off_map="prior"`` a masked cell will do).
         cov : array_like, shape (3, 3), optional
             Symmetric positive semi-definite covariance (m^2, rad^2); ``None``
             is the paper's :data:`PAPER_P0` ``= diag(0.1^2, 0.1^2, (2 deg)^2)``.
@@ -296,13 +365,13 @@ class ParticleFilter:
         """
         mu = _validate.pose("pose", pose)
         c = PAPER_P0.copy() if cov is None else _validate.covariance("cov", cov, 3)
-        if not bool(self._map.contains(mu[None, :2])[0]):
+        if not bool(in_support(self._map, mu[None, :2], self._keep_masked)[0]):
             (x0, x1), (y0, y1) = self._map.bounds
             raise OutsideMapError(
-                f"pose position {mu[:2].tolist()} is outside the map x=[{x0:g}, {x1:g}], y=[{y0:g}, {y1:g}] m "
-                "(or in a masked cell)"
+                f"pose position {mu[:2].tolist()} is outside the map x=[{x0:g}, {x1:g}], y=[{y0:g}, {y1:g}] m"
+                + (" (or in a masked cell; off_map='prior' allows those)" if self._off_map == "impossible" else "")
             )
-        parts, missing = gaussian_in_map(self._map, mu, c, self._n, self._rng)
+        parts, missing = gaussian_in_map(self._map, mu, c, self._n, self._rng, bounds_only=self._keep_masked)
         if missing:
             raise InvalidInputError(
                 f"the initial Gaussian around {mu.tolist()} with covariance diagonal {np.diag(c).tolist()} puts "
@@ -356,6 +425,7 @@ class ParticleFilter:
         alive = predict_kernel(
             p, np.cos(th), np.sin(th), noise, self._std_xy, self._std_th, om * veh.dt,
             (veh.speed if v is None else v) * veh.dt, self._kernel_data.cells, self._log_weights, new, lw,
+            self._keep_masked,
         )  # fmt: skip
         if alive == self._n:
             self._commit(new, lw)
@@ -391,11 +461,16 @@ class ParticleFilter:
         zf = _validate.finite("z (the magnetometer reading in nT)", z)
         hd = _validate.finite("heading", heading, allow_none=True)
 
+        floored = [0]
+
         def weigh(parts: NDArray[np.float64], prior: NDArray[np.float64]) -> NDArray[np.float64]:
-            return self._weigh(zf, hd, parts, prior)
+            out, floored[0] = self._weigh(zf, hd, parts, prior)
+            return out
 
         parts = self._require()
         self._apply(weigh(parts, self._log_weights), weigh)
+        if floored[0]:
+            self._log.count("off_map", FilterEvent.OFF_MAP)
 
     def reweight(self, log_likelihood: ArrayLike) -> None:
         """Add a per-particle log-likelihood to the log-weights; resample when needed.
@@ -434,6 +509,10 @@ class ParticleFilter:
         """The map's arrays for the compiled kernels (collected on first use)."""
         return KernelData.of(self._map, self._use_heading)
 
+    @property
+    def _keep_masked(self) -> bool:
+        return self._off_map == "prior"
+
     def _require(self) -> NDArray[np.float64]:
         if self._particles is None:
             raise MagoptError(
@@ -452,8 +531,8 @@ class ParticleFilter:
 
     def _weigh(
         self, z: float, heading: float | None, parts: NDArray[np.float64], prior: NDArray[np.float64]
-    ) -> NDArray[np.float64]:
-        """Prior log-weights plus the Gaussian log-likelihood of reading ``z`` (``-inf`` outside the map)."""
+    ) -> tuple[NDArray[np.float64], int]:
+        """Prior log-weights plus the log-likelihood of reading ``z``, and how many particles were in masked cells."""
         kd = self._kernel_data
         a = kd.tables[0]
         if len(kd.tables) == 1:
@@ -465,11 +544,13 @@ class ParticleFilter:
             mode, (c, s) = 2, kd.tables[1:]
             cth, sth = np.array([math.cos(heading)]), np.array([math.sin(heading)])
         out = np.empty(self._n)
-        weigh_kernel(
+        fp = self.field_prior
+        floor = fp.log_likelihood(z, self._sigma) if self._keep_masked else -math.inf
+        floored = weigh_kernel(
             parts, prior, z, 1.0 / self._sigma, self._log_norm, kd.cells, a, c, s, kd.shared_knots, mode, cth, sth,
-            out,
+            out, floor, self._std, fp.var,
         )  # fmt: skip
-        return out
+        return out, int(floored)
 
     def _apply(
         self,
@@ -500,7 +581,7 @@ class ParticleFilter:
     def _recover(self, mean: NDArray[np.float64], cov: NDArray[np.float64]) -> NDArray[np.float64]:
         """Re-spread the particles around the last good estimate (the shared recovery rule)."""
         c = recovery_covariance(cov, self._map.spacing, self._inflation)
-        parts, missing = gaussian_in_map(self._map, mean, c, self._n, self._rng)
+        parts, missing = gaussian_in_map(self._map, mean, c, self._n, self._rng)  # re-localise on valid cells
         if missing:
             self._log.count("uniform_fills")
             xy = uniform_in_map(self._map, missing, self._rng)

@@ -55,6 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from magopt import __version__
+from magopt._atomic import write_text
 from magopt.errors import InvalidInputError
 from magopt.experiments import bench_report as report
 from magopt.guidance.planners.base import Planner
@@ -466,7 +467,7 @@ def run_bench(
             if data.get("fingerprint") == fp:
                 return data["value"]
         value = compute()
-        path.write_text(json.dumps({"fingerprint": fp, "value": value}))
+        write_text(path, json.dumps({"fingerprint": fp, "value": value}))
         return value
 
     bar = tqdm(jobs, desc="dp vs nlp", disable=not progress, unit="job", smoothing=0.1)

@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from magopt._atomic import atomic_open, atomic_path, write_text
+
 if TYPE_CHECKING:
     from magopt.experiments.bench import BenchConfig
 
@@ -181,7 +183,7 @@ def write_outputs(
     out.mkdir(parents=True, exist_ok=True)
     keys = ["map", "horizon", "method"] + [k for k, _, _ in OPEN_COLUMNS] + [k for k, _, _ in CLOSED_COLUMNS]
     csv_path = out / "dp_vs_nlp.csv"
-    with csv_path.open("w", newline="") as fh:
+    with atomic_open(csv_path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(keys)
         for r in rows:
@@ -224,7 +226,7 @@ def write_outputs(
     for name, ok, detail in targets:
         lines.append(f"- **{'PASS' if ok else 'FAIL'}** {name}: {detail}")
     md = out / "dp_vs_nlp.md"
-    md.write_text("\n".join(lines) + "\n")
+    write_text(md, "\n".join(lines) + "\n")
     return [md, csv_path]
 
 
@@ -254,7 +256,7 @@ def figure(rows: Sequence[dict[str, Any]], cfg: BenchConfig, crossover: dict[str
     Path
         ``path``.
     """
-    from magopt.plot import pyplot
+    from magopt.plot import log_axis, pyplot
 
     plt = pyplot()
 
@@ -275,7 +277,10 @@ def figure(rows: Sequence[dict[str, Any]], cfg: BenchConfig, crossover: dict[str
             ax.axvline(xh, color="k", lw=0.8, ls="-.")
             ax.annotate(f"NLP < exhaustive DP\nfrom h ~ {xh:.1f}", (xh, 0.95), xycoords=("data", "axes fraction"),
                         xytext=(4, -4), textcoords="offset points", va="top", fontsize=8)
-        ax.set_yscale("log")
+        horizons = sorted({int(r["horizon"]) for r in rows if r["map"] == m})
+        if horizons:
+            ax.set_xticks(horizons)  # whole steps only (no 2.5, 7.5)
+        log_axis(ax)
         ax.set_xlabel("horizon H [steps]")
         ax.set_title(f"{m} map")
         ax.grid(True, which="both", alpha=0.3)
@@ -283,6 +288,7 @@ def figure(rows: Sequence[dict[str, Any]], cfg: BenchConfig, crossover: dict[str
     axes[0][-1].legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=130, format=path.suffix.lstrip(".").lower() or None)
     plt.close(fig)
     return path

@@ -132,6 +132,10 @@ def _pair(name: str, value: Any, n: int, *, positive: bool = False) -> tuple[flo
     return None if arr is None else tuple(float(x) for x in arr)
 
 
+#: Fields added after results files existed: left out of :meth:`SweepConfig.to_dict` while unset.
+_LATER_FIELDS = frozenset({"sensor_rate", "sensor_rate_high"})
+
+
 @dataclass(frozen=True)
 class SweepConfig:
     """What a sweep runs: the grid and the shared closed-loop settings (validated, frozen).
@@ -187,6 +191,9 @@ class SweepConfig:
         Information metric (:data:`magopt.guidance.problem.METRICS`).
     steps : int, optional
         Maximum steps per run; default three times the straight-line steps plus 10.
+    sensor_rate, sensor_rate_high : float, optional
+        Magnetometer reading rate and the adaptive faster rate, Hz
+        (:class:`~magopt.sim.scenario.Scenario`); default a reading every step, no adaptive rate.
     """
 
     maps: tuple[str, ...] = ("lab",)
@@ -210,6 +217,8 @@ class SweepConfig:
     actions_deg: tuple[float, ...] | None = None
     metric: str = "neg_logdet"
     steps: int | None = None
+    sensor_rate: float | None = None
+    sensor_rate_high: float | None = None
 
     def __post_init__(self) -> None:
         set_ = functools.partial(object.__setattr__, self)
@@ -261,6 +270,8 @@ class SweepConfig:
             set_("actions_deg", acts)
         check_metric(self.metric)
         set_("steps", chk.integer("steps", self.steps, 1, allow_none=True))
+        set_("sensor_rate", chk.positive("sensor_rate (Hz)", self.sensor_rate, allow_none=True))
+        set_("sensor_rate_high", chk.positive("sensor_rate_high (Hz)", self.sensor_rate_high, allow_none=True))
 
     # ------------------------------------------------------------------ views
     @property
@@ -299,6 +310,8 @@ class SweepConfig:
         d: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if v is None and f.name in _LATER_FIELDS:
+                continue  # unset: left out so that results written before the field existed keep their fingerprint
             if f.name == "planners":
                 v = [{"name": p.name, "label": p.label, "options": p.kwargs()} for p in v]
             elif isinstance(v, tuple):
@@ -373,4 +386,5 @@ class SweepConfig:
             sigma_theta=math.radians(self.sigma_theta_deg),
             p0_std=None if self.p0_std is None else (*self.p0_std, math.radians(self.p0_std_heading_deg)),
             particles=self.particles, steps=self.steps, seed=self.seed, actions_deg=self.actions_deg,
+            sensor_rate=self.sensor_rate, sensor_rate_high=self.sensor_rate_high,
         )

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from magopt._atomic import atomic_open
+
 __all__ = ["DEMO_PLANNERS", "run_demo"]
 
 #: Planners compared by the demo, in table order.
@@ -86,7 +88,7 @@ def run_demo(out: Path, seeds: int = 3, quick: bool = False) -> int:
         rows.append((name, mean))
     print(f"means over {n_seeds} seed(s); time series averaged over the first {window} steps of every run")
     print("\n".join(run_table(rows)))
-    with (out / "summary.csv").open("w", newline="") as fh:
+    with atomic_open(out / "summary.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         keys = list(rows[0][1])
         w.writerow(["planner", *keys])

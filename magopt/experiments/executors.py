@@ -180,8 +180,10 @@ def dask_client(client: Any) -> tuple[Any, bool]:
     """
     try:
         from dask.distributed import Client
-    except ModuleNotFoundError as exc:  # pragma: no cover - dask is a dependency
-        raise ExperimentError("the Dask executor needs dask[distributed]: pip install 'dask[distributed]'") from exc
+    except ImportError as exc:  # 14A: Dask is the optional extra `dask`
+        raise ImportError(
+            "the Dask executor (--scheduler) needs dask[distributed]: pip install 'magopt[dask]'"
+        ) from exc
     if isinstance(client, Client):
         return client, False
     if isinstance(client, str):

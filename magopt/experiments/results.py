@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from magopt.errors import ExperimentError, InvalidInputError
+from magopt.errors import InvalidInputError
 from magopt.experiments import records
 from magopt.sim.closed_loop import Run
 
@@ -42,12 +42,12 @@ def open_results(path: str | os.PathLike[str]) -> xarray.Dataset:
 
     p = Path(path)
     if not p.is_file():
-        raise ExperimentError(f"results file {p} does not exist")
+        raise InvalidInputError(f"results file {p} does not exist")  # bad input: exit 2
     try:
         with xr.open_dataset(p, engine="netcdf4") as ds:
             out = ds.load()
     except Exception as exc:
-        raise ExperimentError(f"cannot read {p} as netCDF: {exc}") from exc
+        raise InvalidInputError(f"not a valid netCDF results file: {p} ({' '.join(str(exc).split())[:200]})") from exc
     if "planner_spec" not in out or "cov_trace" not in out:
         raise InvalidInputError(f"{p} is not a magopt sweep results file (no planner_spec/cov_trace variables)")
     return out

@@ -71,7 +71,6 @@ import hashlib
 import json
 import os
 import sys
-import warnings
 from collections.abc import Mapping, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -327,19 +326,23 @@ def sweep(
             existing = _records_on_disk(out_path, parts, attrs)
     on_disk = {k for rec in existing for k in records.record_keys(rec)}
     done = {k for k in on_disk if grid.index(k) is not None}
-    if len(on_disk) > len(done):
-        warnings.warn(
-            f"{len(on_disk) - len(done)} runs on disk are not in this sweep's grid (other maps, planners, "
-            "ratios or runs) and are left out of its results",
-            stacklevel=2,
-        )
+    if len(on_disk) > len(done):  # a resume never drops a finished run
+        raise InvalidInputError(_dropped_message(sorted(on_disk - done, key=repr), grid, Path(str(out))))
     by_label = {i.label: i for i in infos}
     specs = {str(s.label): s for s in config.planners}
     todo = [Task(k, by_label[k.map].source, by_label[k.map].digest, specs[k.planner])
             for k in grid.keys() if k not in done]
+    cl, own = None, False
+    if client is not None and todo:  # connect before any folder is made: an unreachable scheduler leaves nothing
+        cl, own = dask_client(client)
     if out_path is not None and parts is not None:
-        store.check_output(out_path, records.estimate_bytes(len(todo) + config.grid_size, n_time) + 1_000_000)
-        parts.open()
+        try:
+            store.check_output(out_path, records.estimate_bytes(len(todo) + config.grid_size, n_time) + 1_000_000)
+            parts.open()
+        except BaseException:
+            if own and cl is not None:
+                cl.close()
+            raise
 
     if client is not None:
         executor = "dask"
@@ -355,14 +358,15 @@ def sweep(
         bar = tqdm(total=len(todo), desc=f"sweep ({executor})", unit="run", smoothing=0.05)
     sink = Sink(parts, n_time, chunk, flush, bar)
     try:
-        if client is not None:
-            cl, own = dask_client(client)
+        if cl is not None:
             executor = f"dask ({getattr(cl.scheduler, 'address', 'cluster')})"
             try:
                 run_dask(_run_task, config, todo, sink, cl)
             finally:
                 if own:
                     cl.close()
+        elif client is not None:
+            executor = "dask (nothing left to run)"
         elif executor == "inline":
             run_inline(_run_task, config, todo, sink)
         else:
@@ -411,4 +415,30 @@ def _save_on_error(sink: Sink, parts: store.PartStore | None) -> None:
         print(f"magopt sweep: {exc}", file=sys.stderr)
     finally:
         if parts is not None:
-            parts.release()
+            parts.release_if_empty()
+
+
+def _dropped_message(dropped: Sequence[records.TaskKey], grid: records.Grid, out: Path) -> str:
+    """Describe what a resume would drop: the finished runs on disk that this sweep's grid leaves out."""
+    why = []
+    maps = sorted({k.map for k in dropped if k.map not in grid.maps})
+    if maps:
+        why.append(f"maps {maps} are not in this sweep")
+    planners = sorted({k.planner for k in dropped if k.planner not in grid.planners})
+    if planners:
+        why.append(f"planners {planners} are not in --planners")
+    changed = sorted({k.planner for k in dropped if k.planner in grid.planners
+                      and grid.specs[grid.planners.index(k.planner)] != k.spec})
+    if changed:
+        why.append(f"planners {changed} have other options than on disk")
+    ratios = sorted({k.ratio for k in dropped if k.ratio not in grid.ratios})
+    if ratios:
+        why.append(f"ratios {[float(r) for r in ratios]} are not in --ratios")
+    top = max((k.run for k in dropped), default=-1)
+    if top >= grid.runs:
+        why.append(f"runs up to {top} are beyond --runs {grid.runs}")
+    return (
+        f"resuming would drop {len(dropped)} finished runs kept for {out}: {'; '.join(why) or 'the grid changed'}. "
+        "A resume never deletes finished runs: include them (a resume may add runs, planners, ratios and maps), "
+        "or write to another --out"
+    )

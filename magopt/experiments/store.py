@@ -21,7 +21,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from magopt.errors import ExperimentError
+from magopt._atomic import atomic_path
+from magopt.errors import ExperimentError, OutputFileError
 
 if TYPE_CHECKING:
     import xarray
@@ -38,35 +39,28 @@ def _encoding(ds: xarray.Dataset) -> dict[str, dict[str, Any]]:
 
 
 def write_atomic(ds: xarray.Dataset, path: Path) -> None:
-    """Write a Dataset to netCDF under a temporary name, then rename it into place.
+    """Write a Dataset to netCDF atomically (:func:`magopt._atomic.atomic_path`).
 
     Parameters
     ----------
     ds : xarray.Dataset
         What to write.
     path : Path
-        Final file; it appears only once complete.
+        Final file; it appears only once complete, with the permissions a plain
+        ``open`` would give it.
 
     Raises
     ------
     ExperimentError
-        The file could not be written (disk full, permissions); no partial
-        file is left under ``path``.
+        The file could not be written (disk full, permissions); the old file at
+        ``path`` (if any) is untouched and no partial file is left.
     """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
     try:
-        ds.to_netcdf(tmp, engine="netcdf4", encoding=_encoding(ds))
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except Exception as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise ExperimentError(f"could not write {path}: {exc}") from exc
+        with atomic_path(path) as tmp:
+            ds.to_netcdf(tmp, engine="netcdf4", encoding=_encoding(ds))
+    except OutputFileError as exc:
+        raise ExperimentError(str(exc)) from exc
 
 
 def check_output(out: Path, needed_bytes: int) -> None:
@@ -146,8 +140,9 @@ class PartStore:
         except OSError as exc:
             raise ExperimentError(f"cannot create {self.folder}: {exc.strerror or exc}") from exc
         self._lock()
-        for tmp in self.folder.glob(".part-*.tmp"):
-            tmp.unlink(missing_ok=True)
+        for pattern in (".part-*.tmp", ".part-*.tmp.nc"):  # temporary files of a killed writer
+            for tmp in self.folder.glob(pattern):
+                tmp.unlink(missing_ok=True)
         files = self.part_files()
         self._next = 1 + max((int(f.stem.split("-")[1]) for f in files), default=-1)
 
@@ -186,6 +181,17 @@ class PartStore:
         if self._locked:
             (self.folder / "LOCK").unlink(missing_ok=True)
             self._locked = False
+
+    def release_if_empty(self) -> None:
+        """Drop the lock and remove the folder if no part was written (nothing to resume)."""
+        self.release()
+        if self.folder.is_dir() and not self.part_files():
+            for tmp in self.folder.glob(".part-*"):
+                tmp.unlink(missing_ok=True)
+            try:
+                self.folder.rmdir()
+            except OSError:
+                pass  # something else is in it: leave it
 
     def remove(self) -> None:
         """Delete the folder and every part (after the final file is in place)."""
@@ -236,14 +242,11 @@ class PartStore:
         path = self.folder / f"part-{self._next:06d}.nc"
         self._next += 1
         ds = records.assign_attrs(self.attrs)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".tmp", dir=self.folder)
-        os.close(fd)
         try:
-            ds.to_netcdf(tmp, engine="netcdf4", encoding=_encoding(ds))
-            os.replace(tmp, path)
-        except Exception as exc:
-            Path(tmp).unlink(missing_ok=True)
-            raise ExperimentError(f"could not write the part file {path}: {exc}") from exc
+            with atomic_path(path) as tmp:
+                ds.to_netcdf(tmp, engine="netcdf4", encoding=_encoding(ds))
+        except OutputFileError as exc:
+            raise ExperimentError(f"could not write a part file: {exc}") from exc
         return path
 
 

@@ -20,6 +20,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from magopt._atomic import atomic_open
+
 __all__ = ["RUN_COLUMNS", "format_table", "run_table", "write_csv"]
 
 #: Columns of :func:`run_table`: summary key (:meth:`magopt.sim.closed_loop.Run.summary`), header, format.
@@ -70,7 +72,9 @@ def run_table(rows: Sequence[tuple[str, Mapping[str, Any]]]) -> list[str]:
     ----------
     rows : sequence of (str, mapping)
         A label (the planner) and a :meth:`~magopt.sim.closed_loop.Run.summary`
-        (or means of several); plan time in s, shown in ms.
+        (or means of several); plan time in s, shown in ms. A run that ended for a
+        reason other than the goal or the step limit shows it beside ``reached``
+        (``False (left_map)``: the true vehicle left the map).
 
     Returns
     -------
@@ -78,8 +82,18 @@ def run_table(rows: Sequence[tuple[str, Mapping[str, Any]]]) -> list[str]:
         The table's lines (:func:`format_table`).
     """
     head = ["planner"] + [c[1] for c in RUN_COLUMNS]
-    body = [[lab] + [_cell(k, f, s[k]) for k, _, f in RUN_COLUMNS] for lab, s in rows]
+    body = [[lab] + [_reached(s) if k == "reached" else _cell(k, f, s[k]) for k, _, f in RUN_COLUMNS]
+            for lab, s in rows]
     return format_table(head, body)
+
+
+def _reached(summary: Mapping[str, Any]) -> str:
+    """``reached``, with the termination when the run stopped early for another reason (e.g. ``left_map``)."""
+    text = str(summary["reached"])
+    term = summary["termination"] if "termination" in summary else None
+    if term is not None and term not in ("goal", "steps") and summary["reached"] is not True:
+        text += f" ({term})"
+    return text
 
 
 def write_csv(cols: Mapping[str, Sequence[Any]], path: Path) -> None:
@@ -95,7 +109,7 @@ def write_csv(cols: Mapping[str, Sequence[Any]], path: Path) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     names = list(cols)
-    with path.open("w", newline="") as fh:
+    with atomic_open(path, "w", newline="") as fh:  # nothing partial on a full disk
         w = csv.writer(fh)
         w.writerow(names)
         for row in zip(*(cols[n] for n in names), strict=True):

@@ -81,8 +81,8 @@ def stage_terms(
     return gt, it
 
 
-def stage_cost(problem: GuidanceProblem, pose_prev: Any, pose: Any, goal: Any = None) -> casadi.MX:
-    """Return the weighted stage cost ``W_goal G + W_obs I`` (CasADi).
+def stage_cost(problem: GuidanceProblem, pose_prev: Any, pose: Any, goal: Any = None, j: int = 1) -> casadi.MX:
+    """Return the weighted cost ``goal_w[j] G + info_w[j] I`` of stage ``j`` (CasADi).
 
     Parameters
     ----------
@@ -94,6 +94,8 @@ def stage_cost(problem: GuidanceProblem, pose_prev: Any, pose: Any, goal: Any = 
         Pose after the step.
     goal : casadi.MX or array_like, shape (2,), optional
         Goal; default the problem's.
+    j : int
+        Stage index, ``1 .. H`` (:meth:`GuidanceProblem.stage_weights`).
 
     Returns
     -------
@@ -101,9 +103,10 @@ def stage_cost(problem: GuidanceProblem, pose_prev: Any, pose: Any, goal: Any = 
         Scalar; summed over ``j = 1 .. H`` it equals :meth:`GuidanceProblem.path_cost` to round-off.
     """
     gt, it = stage_terms(problem, pose_prev, pose, goal)
+    gw, iw = problem.stage_weights(max(int(j), int(problem.horizon)))
     if problem.w_obs == 0:
-        return problem.w_goal * gt
-    return problem.w_goal * gt + problem.w_obs * it
+        return float(gw[j - 1]) * gt
+    return float(gw[j - 1]) * gt + float(iw[j - 1]) * it
 
 
 def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None) -> tuple[Any, dict[str, Any]]:
@@ -133,30 +136,31 @@ def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None) -> tuple[
     g = _goal(problem, goal)
     h = n1 - 1
     nz = problem.normalization
-    goal_sum: Any = 0
-    info_sum: Any = 0
+    gw, iw = problem.stage_weights(h)
+    goal_t: Any = 0
+    obs_t: Any = 0
     if problem.stage_additive:
         for j in range(1, n1):
             gt, it = stage_terms(problem, states[:, j - 1], states[:, j], g)
-            goal_sum = goal_sum + gt
-            info_sum = info_sum + it
+            goal_t = goal_t + float(gw[j - 1]) * gt
+            obs_t = obs_t + float(iw[j - 1]) * it
     else:
         p = 1.0 / nz.prior_std**2
         F = ca.DM.eye(2) * p
         for j in range(1, n1):
             if problem.normalize:
                 ell = nz.step_length
-                goal_sum = goal_sum + norm.progress(
+                goal_t = goal_t + float(gw[j - 1]) * norm.progress(
                     norm.casadi_distance(states[:, j - 1], g, ell), norm.casadi_distance(states[:, j], g, ell), ell
                 )
             else:
-                goal_sum = goal_sum + (states[0, j] - g[0]) ** 2 + (states[1, j] - g[1]) ** 2
+                goal_t = goal_t + float(gw[j - 1]) * ((states[0, j] - g[0]) ** 2 + (states[1, j] - g[1]) ** 2)
             F = F + problem.casadi_information()(states[0:2, j])
         val = metrics.trace_inverse(F[0, 0], 0.5 * (F[0, 1] + F[1, 0]), F[1, 1])
         z = (val - nz.info_center) / nz.info_scale
-        info_sum = (h if problem.normalize else 1.0) * norm.casadi_squash(z, problem.squashed)
-    goal_t = problem.w_goal * goal_sum
-    obs_t = problem.w_obs * info_sum if problem.w_obs > 0 else ca.MX(0)
+        obs_t = (float(np.sum(iw)) if problem.normalize else problem.w_obs) * norm.casadi_squash(z, problem.squashed)
+    if problem.w_obs == 0:
+        obs_t = ca.MX(0)
     return goal_t + obs_t, {"goal": goal_t, "obs": obs_t}
 
 

@@ -17,8 +17,10 @@ unbounded in informative spots and the vehicle circles there (with the linear
 ``tanh`` bound lets one full swing of information be worth at most about one
 step of progress per unit weight, and at ``W_obs = 1.5`` gave a 24 % lower
 mean covariance trace over a common window than ``W_obs = 0`` with the goal
-reached in 98 % of 50 runs. Longer horizons make circling pay again (see
-:class:`~magopt.guidance.planners.dp.DPPlanner`'s hybrid rule).
+reached in 98 % of 50 runs (with the goal term then in use, ``"progress"``).
+Longer horizons made circling pay again with that goal term; the default
+``goal_term="cost_to_go"`` prices the rest of the way and arrives at every
+horizon measured (:mod:`magopt.guidance.numpy_cost`).
 
 Examples
 --------

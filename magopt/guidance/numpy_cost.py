@@ -8,16 +8,17 @@ of the same cost.
 Cost
 ----
 For a predicted path ``x_0 .. x_H`` (``x_0`` the planning state), the cost is
-the paper's sum of stage costs over ``j = 1 .. H``::
+the paper's sum of stage costs over ``j = 1 .. H`` with per-stage weights
+(:func:`stage_weights`)::
 
-    J = W_goal * sum_j G_j + W_obs * sum_j I_j
+    J = sum_j goal_w[j] G_j + sum_j info_w[j] I_j
 
 With ``normalize=True`` (the default) the terms are made dimensionless so the
 weights mean the same on any map, speed and noise level:
 
-* ``G_j = (d_j - d_{j-1}) / l`` — the change of the distance to the goal per
-  metre travelled (``l = V dt``), in ``[-1, 1]``; ``-1`` is a step straight at
-  the goal. Its sum telescopes to ``(d_H - d_0) / l``. (The paper's
+* ``G_j = D(x_j) - D(x_{j-1})`` with ``D = distance to the goal / l``
+  (:meth:`GuidanceProblem.cost_to_go`, ``l = V dt``): the progress per step,
+  in ``[-1, 1]``; ``-1`` is a step straight at the goal. (The paper's
   ``dist^2``, even divided by the start-goal distance, barely differs between
   candidate sequences over a short horizon, so any ``W_obs > 0`` lets the
   information term win and the vehicle loiters.)
@@ -27,13 +28,37 @@ weights mean the same on any map, speed and noise level:
   headings at most, computed once per problem, :attr:`GuidanceProblem.normalization`),
   then squashed into ``(-1, 1)`` like the goal term (``squash=False`` keeps
   the linear standardised value). For ``"fisher"``, whose value belongs to
-  the whole path, the single term is ``H * tanh((m(path) - median) / IQR)``
-  with the statistics taken over straight ``H``-step paths.
+  the whole path, the single term is ``sum_j info_w[j] * tanh((m(path) -
+  median) / IQR)`` with the statistics taken over straight ``H``-step paths.
+
+``info_w[j] = W_obs``. The goal weights depend on ``goal_term``:
+
+* ``"cost_to_go"`` (default): ``goal_w = W_goal + W_obs``. The mission's
+  information cost is the sum over *all* its steps of ``1 + I_j >= 0`` (the
+  term shifted to be 0 at the most informative level), and a step not made
+  within the horizon must be made later. The horizon cost is therefore the
+  horizon's terms plus the cost of the rest of the way, ``D(x_H)`` steps at
+  ``W_goal`` each and at the map's median information (``1 + tanh(0) = 1``,
+  :data:`TO_GO_INFORMATION`) — which, up to constants common to every
+  candidate, is the formula above. Without it (``"progress"``) the rest of
+  the way is implicitly priced at the *most* informative level, the
+  progress sum telescopes to ``D(x_H) - D(x_0)`` whenever the vehicle
+  arrives, and long horizons postpone arrival: measured on ``lab`` (paper
+  settings, 8 paired seeds, DP H = 8, ``W_obs = 1.5``) 17 % of runs reached
+  the goal with ``"progress"``, 0 % with ``"discounted"`` (0.9), 100 % with
+  ``"cost_to_go"``.
+* ``"progress"``: ``goal_w = W_goal`` (magopt before issue 11).
+* ``"discounted"``: ``goal_w = W_goal discount^(j - 1)``.
+
+``stages="paper"`` zeroes the weights of stage 1 (the sum
+``j = k + 1 .. k + p - 1`` of the paper's equation as printed).
 
 Why this default: see :mod:`magopt.guidance.normalization` (measured on the ``lab`` map).
 
-With ``normalize=False`` the terms are the paper's raw ones:
-``G_j = d_j^2`` (m^2) and ``I_j = m(x_j)`` (``m(path)`` once for ``"fisher"``).
+With ``normalize=False`` the terms are the paper's raw ones, ``goal_w = W_goal``:
+``G_j = d_j^2`` (m^2) and ``I_j = m(x_j)`` (``m(path)`` once for ``"fisher"``),
+and the determinant regularisation defaults to ``1e-9`` of its median so that
+``"inv_det"`` is the paper's ``1/det O_G``.
 
 Sequences with a predicted position outside :meth:`GuidanceProblem.inside`
 are infeasible: the numpy face gives them an infinite cost. The CasADi face
@@ -57,7 +82,72 @@ from magopt.guidance import normalization as norm
 if TYPE_CHECKING:
     from magopt.guidance.problem import GuidanceProblem
 
-__all__ = ["path_cost", "stage_terms"]
+__all__ = ["TO_GO_INFORMATION", "goal_cost", "path_cost", "stage_terms", "stage_weights"]
+
+#: Information term per step assumed for the rest of the way by ``goal_term="cost_to_go"``:
+#: the shifted term ``1 + I`` at the map's median metric (``I = tanh(0) = 0``).
+TO_GO_INFORMATION = 1.0
+
+
+def stage_weights(problem: GuidanceProblem, h: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return the weights of the goal and information terms of stages ``j = 1 .. h``.
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        The formulation (weights, ``goal_term``, ``discount``, ``stages``).
+    h : int
+        Number of stages.
+
+    Returns
+    -------
+    goal_w, info_w : ndarray, shape (h,)
+        ``cost = sum_j goal_w[j] G_j + sum_j info_w[j] I_j`` (dimensionless
+        with ``normalize``). ``"cost_to_go"``: ``goal_w = W_goal + W_obs``
+        (see the module notes); ``"progress"``: ``W_goal``; ``"discounted"``:
+        ``W_goal discount^(j - 1)``; ``info_w = W_obs``. ``stages="paper"``
+        zeroes stage 1.
+    """
+    gw = np.full(h, float(problem.w_goal))
+    if problem.normalize:
+        if problem.goal_term == "cost_to_go":
+            gw = gw + float(problem.w_obs) * TO_GO_INFORMATION
+        elif problem.goal_term == "discounted":
+            gw = gw * float(problem.discount) ** np.arange(h)
+    iw = np.full(h, float(problem.w_obs))
+    if problem.stages == "paper":
+        gw[0] = 0.0
+        iw[0] = 0.0
+    return gw, iw
+
+
+def goal_cost(problem: GuidanceProblem, states: ArrayLike, goal: ArrayLike | None = None) -> NDArray[np.float64]:
+    """Return the weighted goal term of paths ``(B, n + 1, 3)`` (:meth:`GuidanceProblem.goal_cost`).
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        The formulation.
+    states : array_like, shape (B, n + 1, 3)
+        Paths, ``x_0`` the planning state; any ``n >= 1``.
+    goal : array_like, shape (2,), optional
+        Goal override, metres.
+
+    Returns
+    -------
+    ndarray, shape (B,)
+        ``sum_j goal_w[j] G_j`` (:func:`stage_weights`); never infinite.
+    """
+    st = np.asarray(states, dtype=float)
+    if st.ndim != 3 or st.shape[2] != 3 or st.shape[1] < 2:
+        raise InvalidInputError(f"states must have shape (B, n + 1, 3) with n >= 1, got {st.shape}")
+    g = problem.goal_for(goal)
+    gw, _ = stage_weights(problem, st.shape[1] - 1)
+    nz = problem.normalization
+    if problem.normalize:
+        d = norm.distance(st[:, :, :2], g, nz.step_length)
+        return np.asarray(np.diff(d, axis=1) @ gw / nz.step_length)
+    return np.asarray(np.sum((st[:, 1:, :2] - g) ** 2, axis=2) @ gw)
 
 
 def stage_terms(
@@ -120,31 +210,25 @@ def path_cost(
     st = np.asarray(states, dtype=float)
     if st.ndim != 3 or st.shape[2] != 3 or st.shape[1] < 2:
         raise InvalidInputError(f"states must have shape (B, H + 1, 3) with H >= 1, got {st.shape}")
-    g = problem.goal_for(goal)
     b, n1, _ = st.shape
     h = n1 - 1
     nz = problem.normalization
-    if problem.normalize:
-        d = norm.distance(st[:, :, :2], g, nz.step_length)
-        goal_sum = np.sum(np.diff(d, axis=1), axis=1) / nz.step_length
-    else:
-        goal_sum = np.sum(np.sum((st[:, 1:, :2] - g) ** 2, axis=2), axis=1)
+    goal_t = goal_cost(problem, st, goal)
+    _, iw = stage_weights(problem, h)
     ok = problem.feasible(st) if check_feasible else np.ones(b, dtype=bool)
     if problem.w_obs > 0:
         stage = st[:, 1:, :].reshape(-1, 3)
         if problem.stage_additive:
             vals = problem.metric_values(stage).reshape(b, h)
-            info_sum = np.sum(problem.squash_term((vals - nz.info_center) / nz.info_scale), axis=1)
+            obs = problem.squash_term((vals - nz.info_center) / nz.info_scale) @ iw
         else:
             gr, _ = norm.clamped_derivatives(problem.map, stage[:, :2])
             info = np.einsum("ni,nj->nij", gr, gr) / float(problem.sigma) ** 2
             val = metrics.fisher_metric(info.reshape(b, h, 2, 2).sum(axis=1), nz.prior_std)
             z = (val - nz.info_center) / nz.info_scale
-            info_sum = (h if problem.normalize else 1.0) * problem.squash_term(z)
-        obs = problem.w_obs * info_sum
+            obs = (float(np.sum(iw)) if problem.normalize else problem.w_obs) * problem.squash_term(z)
     else:
         obs = np.zeros(b)
-    goal_t = problem.w_goal * goal_sum
     obs = np.where(ok, obs, np.inf)
     cost = np.where(ok, goal_t + obs, np.inf)
     return cost, {"goal": goal_t, "obs": obs}

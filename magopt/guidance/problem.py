@@ -29,7 +29,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -38,21 +38,24 @@ from magopt import _validate
 from magopt._validate import position
 from magopt.errors import InvalidInputError
 from magopt.estimation.vehicle import Unicycle, as_poses
-from magopt.guidance import casadi_cost, numpy_cost
 from magopt.guidance import normalization as norm
+from magopt.guidance import numpy_cost
 from magopt.guidance import objectives as obj
+from magopt.guidance.casadi_face import CasadiFace
 from magopt.guidance.normalization import CostNormalization
 from magopt.guidance.objectives import LIE_ORDERS, METRICS
 from magopt.maps.grid import MagneticMap
 
-if TYPE_CHECKING:
-    import casadi
+__all__ = ["GOAL_TERMS", "METRICS", "STAGES", "CostNormalization", "GuidanceProblem"]
 
-__all__ = ["METRICS", "CostNormalization", "GuidanceProblem"]
+#: Allowed ``goal_term`` values (see :mod:`magopt.guidance.numpy_cost`).
+GOAL_TERMS: tuple[str, ...] = ("cost_to_go", "progress", "discounted")
+#: Allowed ``stages`` values: every stage ``j = 1 .. H``, or the paper's printed range ``j = 2 .. H``.
+STAGES: tuple[str, ...] = ("all", "paper")
 
 
 @dataclass(frozen=True)
-class GuidanceProblem:
+class GuidanceProblem(CasadiFace):
     """Information-aware guidance to a goal on a magnetic map.
 
     Parameters
@@ -89,13 +92,27 @@ class GuidanceProblem:
     prior_std : float or None
         Prior position standard deviation of the ``"fisher"`` metric, metres;
         ``None`` means the larger map spacing.
-    regularization : float
+    regularization : float or None
         Grammian determinant regularisation relative to its median over the
         map (> 0), see :func:`magopt.guidance.objectives.regularization`.
+        ``None``: ``1e-3`` with ``normalize``, ``1e-9`` without (so that the
+        raw ``"inv_det"`` is the paper's ``1/det O_G`` wherever the Grammian
+        is not singular to nine digits).
     squash : bool
         With ``normalize``, pass the standardised information term through
         ``tanh`` so that, like the goal term, it lies in ``(-1, 1)`` per step
         (see :mod:`magopt.guidance.numpy_cost`). Ignored when ``normalize=False``.
+    goal_term : str
+        The goal term with ``normalize``, one of :data:`GOAL_TERMS`:
+        ``"cost_to_go"`` (default: progress plus the information cost of the
+        rest of the way), ``"progress"`` (progress alone) or ``"discounted"``
+        (progress discounted by ``discount`` per step); see
+        :mod:`magopt.guidance.numpy_cost`. Ignored when ``normalize=False``.
+    discount : float
+        Per-step factor of ``goal_term="discounted"``, in ``(0, 1]``.
+    stages : str
+        Stage range, one of :data:`STAGES`: ``"all"`` (``j = 1 .. H``) or
+        ``"paper"`` (``j = 2 .. H``, the sum of the paper's equation as printed).
 
     Notes
     -----
@@ -115,8 +132,11 @@ class GuidanceProblem:
     normalize: bool = True
     lie_order: int = 2
     prior_std: float | None = None
-    regularization: float = 1e-3
+    regularization: float | None = None
     squash: bool = True
+    goal_term: str = "cost_to_go"
+    discount: float = 0.9
+    stages: str = "all"
 
     def __post_init__(self) -> None:
         if not isinstance(self.map, MagneticMap):
@@ -136,6 +156,13 @@ class GuidanceProblem:
             raise InvalidInputError(f"lie_order must be one of {LIE_ORDERS}, got {self.lie_order!r}")
         _validate.flag("normalize", self.normalize)
         _validate.flag("squash", self.squash)
+        _validate.choice("goal_term", self.goal_term, GOAL_TERMS)
+        _validate.choice("stages", self.stages, STAGES)
+        object.__setattr__(self, "discount", _validate.positive("discount", self.discount))
+        if self.discount > 1.0:
+            raise InvalidInputError(f"discount must be in (0, 1] (a factor per step), got {self.discount!r}")
+        if self.stages == "paper" and int(self.horizon) < 2:
+            raise InvalidInputError(f"stages='paper' sums j = 2 .. H and needs horizon >= 2, got {self.horizon!r}")
         cell = max(self.map.spacing)
         if self.goal_radius is None:
             object.__setattr__(self, "goal_radius", cell)
@@ -149,9 +176,14 @@ class GuidanceProblem:
             object.__setattr__(self, "prior_std", cell)
         else:
             _validate.positive("prior_std (m)", self.prior_std)
-        _validate.positive("regularization", self.regularization)
+        _validate.positive("regularization", self.regularization, allow_none=True)
         if not bool(self.inside(g[None, :])[0]):
             (x0, x1), (y0, y1) = self.map.bounds
+            (ix0, ix1), (iy0, iy1) = self.inner_bounds
+            if ix0 <= g[0] <= ix1 and iy0 <= g[1] <= iy1:  # issue 13: inside the bounds, so in a hole
+                raise InvalidInputError(
+                    f"goal {g.tolist()} is in a masked (no-data) region of the map: pick a goal in a valid cell"
+                )
             raise InvalidInputError(
                 f"goal {g.tolist()} is outside the map x=[{x0:g}, {x1:g}], y=[{y0:g}, {y1:g}] m "
                 f"less the margin of {self.margin:g} m"
@@ -286,9 +318,16 @@ class GuidanceProblem:
             prior_std=float(self.prior_std),  # type: ignore[arg-type]
             horizon=int(self.horizon),
             bounds=self.inner_bounds,
-            regularization=float(self.regularization),
+            regularization=self.relative_regularization,
             normalize=bool(self.normalize),
         )
+
+    @property
+    def relative_regularization(self) -> float:
+        """The regularisation in use: ``regularization``, or ``1e-3`` (normalised) / ``1e-9`` (raw) when ``None``."""
+        if self.regularization is not None:
+            return float(self.regularization)
+        return 1e-3 if self.normalize else 1e-9
 
     @property
     def stage_additive(self) -> bool:
@@ -448,6 +487,59 @@ class GuidanceProblem:
         """
         return numpy_cost.path_cost(self, states, goal, check_feasible)
 
+    def goal_cost(self, states: ArrayLike, goal: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Weighted goal term of paths, ``path_cost(states)[1]["goal"]`` without the feasibility check.
+
+        Parameters
+        ----------
+        states : array_like, shape (B, n + 1, 3)
+            Paths ``x_0 .. x_n`` (m, m, rad), any ``n >= 1``.
+        goal : array_like, shape (2,), optional
+            Goal override, metres.
+
+        Returns
+        -------
+        ndarray, shape (B,)
+            Dimensionless with ``normalize`` (m^2 raw); see :func:`magopt.guidance.numpy_cost.goal_cost`.
+        """
+        return numpy_cost.goal_cost(self, states, goal)
+
+    def cost_to_go(self, xy: ArrayLike, goal: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Remaining distance to the goal in step lengths ``l = V dt`` (dimensionless).
+
+        The goal term of a stage is ``goal_w[j] (D(x_j) - D(x_{j-1}))`` with
+        this ``D`` (:func:`magopt.guidance.numpy_cost.stage_weights`).
+
+        Parameters
+        ----------
+        xy : array_like, shape (..., 2)
+            Positions, metres.
+        goal : array_like, shape (2,), optional
+            Goal override, metres.
+
+        Returns
+        -------
+        ndarray, shape (...)
+            Smoothed Euclidean distance over ``l``.
+        """
+        ell = self.normalization.step_length
+        return norm.distance(np.asarray(xy, dtype=float), self.goal_for(goal), ell) / ell
+
+    def stage_weights(self, h: int | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Weights of the goal and information terms per stage (:func:`magopt.guidance.numpy_cost.stage_weights`).
+
+        Parameters
+        ----------
+        h : int, optional
+            Number of stages; default :attr:`horizon`.
+
+        Returns
+        -------
+        goal_w, info_w : ndarray, shape (h,)
+            Dimensionless.
+        """
+        return numpy_cost.stage_weights(self, int(self.horizon) if h is None else int(h))
+
     def horizon_cost(
         self, start_pose: ArrayLike, omegas: ArrayLike, goal: ArrayLike | None = None
     ) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]]]:
@@ -476,125 +568,3 @@ class GuidanceProblem:
             raise InvalidInputError(f"omegas must have shape (B, H) or (H,), got {np.shape(omegas)}")
         states = self.vehicle.rollout(as_poses(start_pose, "start_pose")[0], om)
         return self.path_cost(states, goal)
-
-    # --------------------------------------------------------------- CasADi face
-    @cached_property
-    def _casadi_h(self) -> casadi.Function:
-        return obj.casadi_field(self.map)
-
-    @cached_property
-    def _casadi_obs(self) -> casadi.Function:
-        veh = self.vehicle
-        return obj.casadi_grammian_function(
-            self._casadi_h, veh.speed, veh.dt, int(self.lie_order), self.metric, self.normalization.eps
-        )
-
-    @cached_property
-    def _casadi_info(self) -> casadi.Function:
-        return obj.casadi_information_function(self._casadi_h, float(self.sigma))
-
-    def casadi_field(self) -> casadi.Function:
-        """Return the map as a CasADi function ``h(p)`` that can be differentiated four times.
-
-        Returns
-        -------
-        casadi.Function
-            See :func:`magopt.guidance.objectives.casadi_field` (0 outside the grid).
-        """
-        return self._casadi_h
-
-    def casadi_observability(self) -> casadi.Function:
-        """CasADi function ``pose (3,) -> (O, O_G, metric)`` (raw, not normalised).
-
-        Returns
-        -------
-        casadi.Function
-            See :func:`magopt.guidance.objectives.casadi_grammian_function`.
-        """
-        if not self.stage_additive:
-            raise InvalidInputError("metric 'fisher' has no per-pose Grammian metric; use casadi_path_cost")
-        return self._casadi_obs
-
-    def casadi_information(self) -> casadi.Function:
-        """CasADi function ``p (2,) -> grad h grad h^T / sigma^2`` (one reading's information, 1/m^2).
-
-        Returns
-        -------
-        casadi.Function
-            See :func:`magopt.guidance.objectives.casadi_information_function`.
-        """
-        return self._casadi_info
-
-    def casadi_stage_terms(self, pose_prev: Any, pose: Any, goal: Any = None) -> tuple[casadi.MX, casadi.MX]:
-        """Return the unweighted goal and information terms of one stage (CasADi face of :meth:`stage_terms`).
-
-        Parameters
-        ----------
-        pose_prev, pose : casadi.MX or casadi.SX, shape (3,)
-            Poses ``[x, y, theta]`` at the start and the end of the stage, m and rad.
-        goal : casadi.MX or array_like, shape (2,), optional
-            Goal, metres (the problem's goal when ``None``).
-
-        Returns
-        -------
-        goal_term, info_term : casadi.MX
-            The dimensionless terms (see :func:`magopt.guidance.casadi_cost.stage_terms`).
-        """
-        return casadi_cost.stage_terms(self, pose_prev, pose, goal)
-
-    def casadi_stage_cost(self, pose_prev: Any, pose: Any, goal: Any = None) -> casadi.MX:
-        """Return the weighted stage cost ``W_goal G + W_obs I`` (CasADi).
-
-        Parameters
-        ----------
-        pose_prev, pose : casadi.MX or casadi.SX, shape (3,)
-            Poses ``[x, y, theta]`` at the start and the end of the stage, m and rad.
-        goal : casadi.MX or array_like, shape (2,), optional
-            Goal, metres (the problem's goal when ``None``).
-
-        Returns
-        -------
-        casadi.MX
-            The stage cost (see :func:`magopt.guidance.casadi_cost.stage_cost`).
-        """
-        return casadi_cost.stage_cost(self, pose_prev, pose, goal)
-
-    def casadi_path_cost(self, states: Any, goal: Any = None) -> tuple[Any, dict[str, Any]]:
-        """Return the cost of a symbolic path ``(3, H + 1)`` (CasADi face of :meth:`path_cost`), any metric.
-
-        Parameters
-        ----------
-        states : casadi.MX or casadi.SX, shape (3, H + 1)
-            Poses along the path, m and rad.
-        goal : casadi.MX or array_like, shape (2,), optional
-            Goal, metres (the problem's goal when ``None``).
-
-        Returns
-        -------
-        cost : casadi.MX
-            The horizon cost.
-        terms : dict
-            The weighted terms by name (see :func:`magopt.guidance.casadi_cost.path_cost`).
-        """
-        return casadi_cost.path_cost(self, states, goal)
-
-    def casadi_horizon_cost(self, x0: Any, omegas: Any, goal: Any = None) -> tuple[Any, dict[str, Any]]:
-        """Return the cost of a symbolic yaw-rate sequence from a start pose (single shooting).
-
-        Parameters
-        ----------
-        x0 : casadi.MX or array_like, shape (3,)
-            Start pose ``[x, y, theta]``, m and rad.
-        omegas : casadi.MX or casadi.SX, shape (H,)
-            Yaw rates, rad/s.
-        goal : casadi.MX or array_like, shape (2,), optional
-            Goal, metres (the problem's goal when ``None``).
-
-        Returns
-        -------
-        cost : casadi.MX
-            The horizon cost.
-        terms : dict
-            The weighted terms by name (see :func:`magopt.guidance.casadi_cost.horizon_cost`).
-        """
-        return casadi_cost.horizon_cost(self, x0, omegas, goal)

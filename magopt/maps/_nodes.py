@@ -302,7 +302,8 @@ def prepare(
             what = ", ".join(f"{k}: {n}" for k, n in counts.items())
             raise MapNaNError(
                 f"map has non-finite (NaN/inf) node values ({what} of {vals.size} nodes); pass "
-                "fill='nearest', fill='mask' (treat those nodes as outside the map) or fill=<number>"
+                "fill='nearest', fill='mask' (treat those nodes as outside the map) or fill=<number> "
+                "(on the command line: --fill nearest|mask|NT)"
             )
         if fill == "mask":
             for b in bad.values():

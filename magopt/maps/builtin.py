@@ -112,13 +112,15 @@ def _load(name: str) -> MagneticMap:
     return MagneticMap.load(path(name))
 
 
-def resolve(name_or_path: str | Path) -> MagneticMap:
+def resolve(name_or_path: str | Path, fill: str | float | None = None) -> MagneticMap:
     """Load a built-in map by name, or a map file by path.
 
     Parameters
     ----------
     name_or_path : str or Path
-        A name from :func:`names` or a ``.nc``/``.csv``/``.npz`` file.
+        A name from :func:`names` or a file :meth:`MagneticMap.load` reads.
+    fill : {None, "nearest", "mask"} or float, optional
+        Policy for NaN nodes of a file (``MagneticMap.load``; CLI ``--fill``).
 
     Returns
     -------
@@ -130,4 +132,4 @@ def resolve(name_or_path: str | Path) -> MagneticMap:
         return builtin(s)
     if not Path(s).exists():
         raise MapFileError(f"{s!r} is neither a built-in map ({', '.join(_NAMES)}) nor an existing file")
-    return MagneticMap.load(s)
+    return MagneticMap.load(s, fill=fill)

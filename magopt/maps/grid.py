@@ -52,8 +52,10 @@ from magopt import _validate as v
 from magopt.errors import InvalidInputError, MapError, OutsideMapError
 from magopt.maps import _nodes
 from magopt.maps import io as _io
+from magopt.maps import readers as _readers
 from magopt.maps._bicubic import BicubicTable, CellLookup
 from magopt.maps._nodes import as_points
+from magopt.maps._std import StdFace, check_std
 from magopt.maps.casadi_face import field_function
 
 if TYPE_CHECKING:
@@ -65,7 +67,7 @@ OutsidePolicy = Literal["raise", "nan", "clamp"]
 _OUTSIDE = ("raise", "nan", "clamp")
 
 
-class MagneticMap:
+class MagneticMap(StdFace):
     """A magnetic anomaly map on a regular or rectilinear grid.
 
     Build with :meth:`from_grid` (node values) or :meth:`load` (a file); the
@@ -110,6 +112,9 @@ class MagneticMap:
         Units of the field values, default ``"nT"``.
     attrs : mapping, optional
         Provenance and metadata, stored in files.
+    std : array_like, shape (ny, nx), optional
+        Standard error of each node value (nT, NaN at masked nodes), e.g. from
+        :func:`~magopt.maps.survey.build_map`; read with :meth:`value_std`.
 
     Raises
     ------
@@ -135,6 +140,7 @@ class MagneticMap:
         fill: str | float | None = None,
         units: str = "nT",
         attrs: Mapping[str, Any] | None = None,
+        std: ArrayLike | None = None,
     ) -> None:
         nodes = _nodes.prepare(x, y, values, smoothing, heading_cos, heading_sin, mask, fill, units)
         xa, ya, grids, valid, s = nodes.x, nodes.y, nodes.grids, nodes.valid, nodes.smoothing
@@ -150,6 +156,7 @@ class MagneticMap:
         self._smoothing = s
         self._units = units
         self._attrs = dict(attrs or {})
+        self._std = check_std(std, valid.shape, valid)
         for arr in (self._x, self._y, self._valid, self._cell_valid, *grids.values()):
             arr.setflags(write=False)
         self._table = _nodes.fit(xa, ya, self._values, s, "values")
@@ -185,7 +192,7 @@ class MagneticMap:
             Target RMS misfit at the nodes (nT); 0 interpolates.
         **kwargs
             ``heading_cos``, ``heading_sin``, ``mask``, ``fill``, ``units``,
-            ``attrs``, as for :class:`MagneticMap`.
+            ``attrs``, ``std``, as for :class:`MagneticMap`.
 
         Returns
         -------
@@ -582,3 +589,4 @@ class MagneticMap:
     to_xarray = _io.to_xarray
     save = _io.save
     load = classmethod(_io.load)
+    from_xarray = classmethod(_readers.from_xarray)  # 14A: xarray grids (magopt.maps.readers)

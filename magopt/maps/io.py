@@ -9,7 +9,9 @@
 * NPZ ``.npz``: arrays ``x``, ``y``, ``values`` (+ optional ``heading_cos``,
   ``heading_sin``, ``valid``, ``smoothing``, ``units``, ``attrs_json``).
 
-Masked nodes are written as NaN (with ``valid = 0``). A strictly decreasing
+A map's optional standard-error grid (``MagneticMap.std``, nT) is the
+netCDF variable ``anomaly_std``, the NPZ array ``std`` and the CSV column
+``value_std``. Masked nodes are written as NaN (with ``valid = 0``). A strictly decreasing
 axis in a netCDF or NPZ file (north-up raster order) is reversed together with
 the data. :func:`to_xarray`, :func:`save` and :func:`load` are the bodies of the
 :class:`~magopt.maps.grid.MagneticMap` methods of the same names (``load`` a
@@ -29,18 +31,22 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from magopt._atomic import atomic_path
 from magopt.errors import MapFileError
 from magopt.maps._nodes import check_smoothing
+from magopt.maps.readers import XYUnits, dataset_kwargs, read_magnav
 
 if TYPE_CHECKING:
     import xarray
 
     from magopt.maps.grid import MagneticMap
 
-__all__ = ["SUFFIXES", "file_grids", "load", "save", "to_xarray"]
+__all__ = ["LOAD_SUFFIXES", "SUFFIXES", "file_grids", "load", "save", "to_xarray"]
 
-#: File suffixes :func:`save` and :func:`load` know.
+#: File suffixes :func:`save` writes (and :func:`load` reads).
 SUFFIXES = (".nc", ".csv", ".npz")
+#: File suffixes :func:`load` reads: :data:`SUFFIXES` and MagNav.jl's HDF5 and MAT maps.
+LOAD_SUFFIXES = (*SUFFIXES, ".h5", ".hdf5", ".mat")
 
 
 def file_grids(m: MagneticMap) -> dict[str, NDArray[np.float64]]:
@@ -89,13 +95,23 @@ def to_xarray(self: MagneticMap) -> xarray.Dataset:
             data[k] = (("y", "x"), grids[k], {"units": self.units, "long_name": f"heading model {k}"})
     if self.has_mask:
         data["valid"] = (("y", "x"), self.valid.astype(np.int8), {"long_name": "node holds data"})
+    if self.std is not None:
+        data["anomaly_std"] = (("y", "x"), self.std, {"units": self.units, "long_name": "standard error of anomaly"})
     attrs = {str(k): _netcdf_attr(v) for k, v in self.attrs.items()}
     attrs.update({"smoothing": self.smoothing, "units": self.units, "Conventions": "magopt-map-1"})
+    # --- 14A: a map from a geographic grid carries its local projection as a CF grid mapping
+    if isinstance(attrs.get("crs"), str):
+        data["crs"] = ((), np.int8(0), {"grid_mapping_name": "transverse_mercator" if "tmerc" in attrs["crs"]
+                                        else "azimuthal_equidistant", "proj4_params": attrs["crs"],
+                                        "longitude_of_projection_origin": attrs.get("crs_lon0_deg", np.nan),
+                                        "latitude_of_projection_origin": attrs.get("crs_lat0_deg", np.nan)})
+        data["anomaly"][2]["grid_mapping"] = "crs"
+    # --- end 14A
     return xr.Dataset(
         data,
         coords={
-            "x": ("x", self.x, {"units": "m", "long_name": "easting"}),
-            "y": ("y", self.y, {"units": "m", "long_name": "northing"}),
+            "x": ("x", self.x, {"units": "m", "long_name": "easting", "standard_name": "projection_x_coordinate"}),
+            "y": ("y", self.y, {"units": "m", "long_name": "northing", "standard_name": "projection_y_coordinate"}),
         },
         attrs=attrs,
     )
@@ -122,7 +138,10 @@ def save(self: MagneticMap, path: str | Path) -> Path:
     Raises
     ------
     MapFileError
-        Unknown suffix, missing folder, or a failed write.
+        Unknown suffix or missing folder.
+    OutputFileError
+        The write failed (full disk, ...): the old file, if any, is kept
+        unchanged and no partial file is left.
     """
     path = Path(path).expanduser()
     suffix = path.suffix.lower()
@@ -130,15 +149,14 @@ def save(self: MagneticMap, path: str | Path) -> Path:
         raise MapFileError(f"cannot save {path}: unknown suffix {suffix!r}; use .nc, .csv or .npz")
     if not path.parent.is_dir():
         raise MapFileError(f"cannot save {path}: folder {path.parent} does not exist")
-    try:
+    # atomic: a temporary file beside the target replaces it only once complete (OutputFileError otherwise)
+    with atomic_path(path) as tmp:
         if suffix == ".nc":
-            to_xarray(self).to_netcdf(path)
+            to_xarray(self).to_netcdf(tmp)
         elif suffix == ".npz":
-            _save_npz(self, path)
+            _save_npz(self, tmp)
         else:
-            _save_csv(self, path)
-    except OSError as exc:
-        raise MapFileError(f"cannot write map file {path}: {exc}") from exc
+            _save_csv(self, tmp)
     return path
 
 
@@ -147,13 +165,19 @@ def load(
     path: str | Path,
     smoothing: float | None = None,
     fill: str | float | None = None,
-    variable: str = "anomaly",
+    variable: str | None = None,
+    *,
+    xy_units: XYUnits = "auto",
+    projection: str = "tmerc",
 ) -> MagneticMap:
-    """Read a map from netCDF (``.nc``), CSV (``.csv``) or NPZ (``.npz``).
+    """Read a map from netCDF (``.nc``), CSV (``.csv``), NPZ (``.npz``) or a MagNav.jl file (``.h5``, ``.mat``).
 
-    Layouts are in the :mod:`magopt.maps.io` docstring. A strictly
-    decreasing axis in a netCDF or NPZ file (north-up raster order) is
-    reversed together with the data.
+    Layouts are in the :mod:`magopt.maps.io` docstring; netCDF grids of
+    other tools (verde/harmonica ``easting``/``northing``, GMT, lon/lat
+    grids) and MagNav.jl maps are read by :mod:`magopt.maps.readers`.
+    Geographic grids are resampled to local east/north metres about their
+    centre, the projection kept in ``attrs``. A strictly decreasing axis
+    (north-up raster order) is reversed together with the data.
 
     Parameters
     ----------
@@ -166,8 +190,14 @@ def load(
         :class:`MagneticMap` (``None`` raises
         :class:`~magopt.errors.MapNaNError`).
     variable : str, optional
-        netCDF data variable holding the anomaly, default ``"anomaly"``
-        (GMT grids call it ``"z"``).
+        netCDF data variable holding the anomaly; default ``"anomaly"``, or
+        the file's only 2-D variable (GMT's ``"z"``, verde's ``"scalars"``).
+    xy_units : {"auto", "deg", "rad", "m"}
+        Units of a MagNav.jl file's ``xx``/``yy`` (see
+        :mod:`magopt.maps.readers`; ignored for other formats).
+    projection : {"tmerc", "aeqd"}
+        Local projection for geographic grids (transverse Mercator or
+        azimuthal equidistant about the centre; needs pyproj, extra ``geo``).
 
     Returns
     -------
@@ -185,14 +215,18 @@ def load(
     """
     path = Path(path).expanduser()
     suffix = path.suffix.lower()
-    if suffix not in SUFFIXES:
-        raise MapFileError(f"cannot read {path}: unknown suffix {suffix!r}; use .nc, .csv or .npz")
+    if suffix not in LOAD_SUFFIXES:
+        raise MapFileError(
+            f"cannot read {path}: unknown suffix {suffix!r}; use .nc, .csv, .npz or MagNav.jl's .h5/.mat"
+        )
     if not path.is_file():
         raise MapFileError(f"map file {path} does not exist" + (" (it is a folder)" if path.is_dir() else ""))
     if smoothing is not None:
         check_smoothing(smoothing)
     if suffix == ".nc":
-        kw = _read_nc(path, variable)
+        kw = _read_nc(path, variable, fill, projection)
+    elif suffix in (".h5", ".hdf5", ".mat"):
+        kw = read_magnav(path, xy_units=xy_units, fill=fill, projection=projection)
     elif suffix == ".npz":
         kw = _read_npz(path)
     else:
@@ -220,56 +254,17 @@ def _increasing(axis: NDArray[np.float64], grids: list[NDArray[np.float64] | Non
     return axis, grids
 
 
-def _read_nc(path: Path, variable: str) -> dict[str, Any]:
+def _read_nc(path: Path, variable: str | None, fill: str | float | None, projection: str) -> dict[str, Any]:
     import xarray as xr
 
     try:
         ds = xr.load_dataset(path)
     except Exception as exc:  # any reader failure is a file error
-        raise MapFileError(f"cannot read netCDF map {path}: {type(exc).__name__}: {exc}") from exc
-    for name in ("x", "y"):
-        if name not in ds.variables:
-            raise MapFileError(
-                f"netCDF map {path} has no coordinate {name!r} (metres); it has {sorted(map(str, ds.variables))}"
-            )
-    if variable not in ds.data_vars:
-        cands = [str(k) for k, v in ds.data_vars.items() if set(v.dims) == {"x", "y"}]
-        hint = f"; pass variable={cands[0]!r}" if cands else ""
-        raise MapFileError(
-            f"netCDF map {path} has no variable {variable!r}; it has {sorted(map(str, ds.data_vars))}{hint}"
-        )
-
-    def grid(name: str) -> NDArray[np.float64] | None:
-        if name not in ds.data_vars:
-            return None
-        da = ds[name]
-        if set(da.dims) != {"x", "y"}:
-            raise MapFileError(f"variable {name!r} in {path} must have dims (y, x), got {da.dims}")
-        return np.asarray(da.transpose("y", "x").values, dtype=float)
-
-    names = [variable, "heading_cos", "heading_sin", "valid"]
-    grids = [grid(n) for n in names]
-    x = np.asarray(ds["x"].values, dtype=float)
-    y = np.asarray(ds["y"].values, dtype=float)
-    x, grids = _increasing(x, grids, 1)
-    y, grids = _increasing(y, grids, 0)
-    attrs = {str(k): v for k, v in ds.attrs.items()}
-    smoothing = attrs.pop("smoothing", 0.0)
-    file_units = attrs.pop("units", None)
-    units = ds[variable].attrs.get("units", file_units if file_units is not None else "nT")
-    attrs.pop("Conventions", None)
-    valid = grids[3]
-    return {
-        "x": x,
-        "y": y,
-        "values": grids[0],
-        "smoothing": _file_number(smoothing, "smoothing", path),
-        "heading_cos": grids[1],
-        "heading_sin": grids[2],
-        "mask": None if valid is None else _file_mask(valid, path),
-        "units": str(units),
-        "attrs": attrs,
-    }
+        cause = " ".join(str(exc).split())[:200]
+        if "IO backends" in cause:  # xarray's hint to install more engines misleads: the file is not netCDF
+            cause = "neither netCDF-3 nor netCDF-4/HDF5 data"
+        raise MapFileError(f"not a valid netCDF map file: {path} ({type(exc).__name__}: {cause})") from exc
+    return dataset_kwargs(ds, variable, fill=fill, projection=projection, source=f"netCDF map {path}")
 
 
 def _file_number(v: Any, name: str, path: Path) -> float:
@@ -291,6 +286,8 @@ def _save_npz(m: MagneticMap, path: Path) -> None:
     extra: dict[str, Any] = {k: g for k, g in grids.items() if k != "values"}
     if m.has_mask:
         extra["valid"] = m.valid
+    if m.std is not None:
+        extra["std"] = m.std
     attrs = json.dumps(m.attrs, default=str)
     np.savez(
         path, x=m.x, y=m.y, values=grids["values"], smoothing=m.smoothing, units=m.units, attrs_json=attrs, **extra
@@ -302,7 +299,8 @@ def _read_npz(path: Path) -> dict[str, Any]:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
     except Exception as exc:  # any reader failure is a file error
-        raise MapFileError(f"cannot read NPZ map {path}: {type(exc).__name__}: {exc}") from exc
+        cause = " ".join(str(exc).split())[:200]
+        raise MapFileError(f"not a valid NPZ map file: {path} ({type(exc).__name__}: {cause})") from exc
     for k in ("x", "y", "values"):
         if k not in data:
             raise MapFileError(f"NPZ map {path} has no array {k!r}; it has {sorted(data)}")
@@ -314,7 +312,7 @@ def _read_npz(path: Path) -> dict[str, Any]:
             raise MapFileError(f"NPZ map {path}: attrs_json is not valid JSON ({exc})") from exc
         if isinstance(loaded, dict):
             attrs = loaded
-    grids = [data.get("values"), data.get("heading_cos"), data.get("heading_sin"), data.get("valid")]
+    grids = [data.get("values"), data.get("heading_cos"), data.get("heading_sin"), data.get("valid"), data.get("std")]
     x = np.asarray(data["x"], dtype=float)
     y = np.asarray(data["y"], dtype=float)
     x, grids = _increasing(x, grids, 1)
@@ -329,6 +327,7 @@ def _read_npz(path: Path) -> dict[str, Any]:
         "mask": None if grids[3] is None else _file_mask(grids[3], path),
         "units": str(data["units"]) if "units" in data else "nT",
         "attrs": attrs,
+        "std": grids[4],
     }
 
 
@@ -343,6 +342,9 @@ def _save_csv(m: MagneticMap, path: Path) -> None:
     if m.has_mask:
         header.append("valid")
         cols.append(m.valid.ravel().astype(float))
+    if m.std is not None:
+        header.append("value_std")
+        cols.append(m.std.ravel())
     body = np.column_stack(cols)
     with path.open("w", newline="", encoding="utf-8") as fh:
         fh.write(f"# magopt map: x, y in m; values in {m.units}\n")
@@ -352,6 +354,26 @@ def _save_csv(m: MagneticMap, path: Path) -> None:
         w.writerow(header)
         # repr() is the shortest text that reads back as the same float
         w.writerows([repr(float(c)) for c in row] for row in body.tolist())
+
+
+def _csv_body_fast(lines: list[str], ncol: int) -> NDArray[np.float64] | None:
+    """Parse numeric CSV body lines with pandas (empty fields NaN); ``None`` where the line loop must decide.
+
+    That is: any line with another number of fields, quotes, or a field pandas
+    cannot read as a number (the loop then names the line). -- 12A
+    """
+    import pandas as pd
+
+    body = [ln for ln in lines if ln.strip()]
+    if not body or any(ln.count(",") != ncol - 1 for ln in body) or any('"' in ln for ln in body):
+        return None
+    try:
+        df = pd.read_csv(StringIO("\n".join(body)), header=None, dtype=np.float64, engine="c")
+    except (ValueError, pd.errors.ParserError):
+        return None
+    if df.shape != (len(body), ncol):
+        return None
+    return np.asarray(df.to_numpy(dtype=np.float64))
 
 
 def _read_csv(path: Path) -> dict[str, Any]:
@@ -369,10 +391,18 @@ def _read_csv(path: Path) -> dict[str, Any]:
         if sep and key.strip() and " " not in key.strip():
             meta[key.strip().lower()] = val.strip()
         start += 1
+    # --- 12A: the header row alone first; the body by pandas' C parser, the loop below only names bad lines
     try:
-        rows = list(csv.reader(StringIO("\n".join(lines[start:]))))
+        rows = list(csv.reader(StringIO(lines[start]))) if start < len(lines) else []
     except csv.Error as exc:
         raise MapFileError(f"cannot read CSV map {path}: {exc}") from exc
+    fast = _csv_body_fast(lines[start + 1 :], len(rows[0])) if rows else None
+    if fast is None and rows:
+        try:
+            rows = list(csv.reader(StringIO("\n".join(lines[start:]))))
+        except csv.Error as exc:
+            raise MapFileError(f"cannot read CSV map {path}: {exc}") from exc
+    # --- end 12A
     if not rows:
         raise MapFileError(f"CSV map {path} is empty; expected a header x,y,value")
     header = [h.strip().lower() for h in rows[0]]
@@ -383,18 +413,18 @@ def _read_csv(path: Path) -> dict[str, Any]:
         raise MapFileError(f"CSV map {path} header {rows[0]} repeats a column name")
     ncol = len(header)
     body: list[list[float]] = []
-    for lineno, row in enumerate(rows[1:], start=start + 2):
+    for lineno, row in enumerate(rows[1:] if fast is None else [], start=start + 2):
         if not row or all(not c.strip() for c in row):
             continue
         if len(row) != ncol:
             raise MapFileError(f"{path} line {lineno}: expected {ncol} fields ({','.join(header)}), got {len(row)}")
         try:
-            body.append([float(c) for c in row])
+            body.append([float(c) if c.strip() else np.nan for c in row])  # empty field: NaN (fill= policy)
         except ValueError as exc:
             raise MapFileError(f"{path} line {lineno}: non-numeric field ({exc})") from exc
-    if not body:
+    if not body and fast is None:
         raise MapFileError(f"CSV map {path} has a header but no rows")
-    arr = np.asarray(body)
+    arr = np.asarray(body) if fast is None else fast
     cx, cy = header.index("x"), header.index("y")
     if not np.all(np.isfinite(arr[:, [cx, cy]])):
         raise MapFileError(f"CSV map {path}: x and y must be finite on every line")
@@ -428,4 +458,5 @@ def _read_csv(path: Path) -> dict[str, Any]:
         "mask": None if valid is None else _file_mask(valid, path),
         "units": meta.get("units", "nT") or "nT",
         "attrs": attrs,
+        "std": grid("value_std"),
     }

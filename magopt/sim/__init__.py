@@ -7,6 +7,11 @@ Fourth wing of the data flow: calls planners only through the
 
 from magopt.estimation.filtering import Filter
 from magopt.sim.closed_loop import Run, simulate
+from magopt.sim.online import Command, Navigator, Odometry
+from magopt.sim.run import load_run, save_run
 from magopt.sim.scenario import MISSIONS, Scenario, default_mission, map_scale
 
-__all__ = ["MISSIONS", "Filter", "Run", "Scenario", "default_mission", "map_scale", "simulate"]
+__all__ = [
+    "MISSIONS", "Command", "Filter", "Navigator", "Odometry", "Run", "Scenario", "default_mission", "load_run",
+    "map_scale", "save_run", "simulate",
+]

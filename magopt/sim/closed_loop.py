@@ -26,181 +26,40 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from magopt.errors import InvalidInputError
 from magopt.estimation.filtering import Filter
 from magopt.estimation.sensor import Magnetometer
 from magopt.estimation.vehicle import as_poses, wrap_angle
-from magopt.guidance.planners.base import Planner, PlanStatus
+from magopt.guidance.planners.base import Planner
 from magopt.guidance.problem import GuidanceProblem
 from magopt.rng import RngLike
+from magopt.sim.run import Run
 
 if TYPE_CHECKING:
-    import xarray
+    pass
 
 __all__ = ["Run", "simulate"]
 
 
-@dataclass(frozen=True)
-class Run:
-    """The record of one closed-loop run.
+def _map_label(problem: GuidanceProblem, map_name: str | None) -> str:
+    if map_name is not None:
+        if not isinstance(map_name, str) or not map_name:
+            raise InvalidInputError(f"map_name must be a non-empty string or None, got {map_name!r}")
+        return map_name
+    attrs = problem.map.attrs
+    return str(attrs["source_file"]) if "source_file" in attrs else "unnamed"
 
-    ``T`` is the number of steps taken; arrays indexed by time have ``T + 1``
-    entries (the start included), per-step control arrays have ``T``.
 
-    Parameters
-    ----------
-    truth : ndarray, shape (T + 1, 3)
-        True poses, m and rad.
-    estimate : ndarray, shape (T + 1, 3)
-        Belief means.
-    cov_trace : ndarray, shape (T + 1,)
-        Trace of the position covariance of the belief, m^2.
-    entropy : ndarray, shape (T + 1,)
-        Belief position entropy, nats.
-    error : ndarray, shape (T + 1,)
-        Position error ``|estimate - truth|``, m.
-    omega : ndarray, shape (T,)
-        Applied yaw rates, rad/s.
-    plan_time : ndarray, shape (T,)
-        Wall time of each planning call, s.
-    status : tuple of str, length T
-        :class:`~magopt.guidance.planners.base.PlanStatus` value of each plan.
-    filter_event : tuple of str, length T
-        The filter's most significant event in each step: the lower-case name of a
-        :class:`~magopt.estimation.filtering.FilterEvent` (``"none"``,
-        ``"resampled"``, ``"truncated"``, ``"recovered"``).
-    measured : ndarray of bool, shape (T + 1,)
-        Whether a magnetometer reading was fused at that time.
-    z : ndarray, shape (T + 1,)
-        The readings, nT (NaN where none).
-    goal : ndarray, shape (2,)
-        Goal, m.
-    goal_radius : float
-        Arrival radius, m.
-    reached : bool
-        Whether the belief mean came within the goal radius.
-    termination : str
-        ``"goal"``, ``"steps"`` or ``"left_map"`` (the true vehicle left the map).
-    filter_events : mapping of str to int
-        Counts of filter events (e.g. resamplings, recoveries from degenerate weights).
-    dt : float
-        Step length, s.
-    meta : mapping
-        Planner name and problem settings.
-    """
-
-    truth: NDArray[np.float64]
-    estimate: NDArray[np.float64]
-    cov_trace: NDArray[np.float64]
-    entropy: NDArray[np.float64]
-    error: NDArray[np.float64]
-    omega: NDArray[np.float64]
-    plan_time: NDArray[np.float64]
-    status: tuple[str, ...]
-    filter_event: tuple[str, ...]
-    measured: NDArray[np.bool_]
-    z: NDArray[np.float64]
-    goal: NDArray[np.float64]
-    goal_radius: float
-    reached: bool
-    termination: str
-    filter_events: Mapping[str, int] = field(default_factory=dict)
-    dt: float = 1.0
-    meta: Mapping[str, Any] = field(default_factory=dict)
-
-    @property
-    def steps(self) -> int:
-        """Number of steps taken ``T``."""
-        return int(self.omega.size)
-
-    @property
-    def planner_failures(self) -> int:
-        """Plans whose status is not a success (fallbacks, infeasible, failed)."""
-        return sum(1 for s in self.status if not PlanStatus(s).success)
-
-    def summary(self, window: int | None = None) -> dict[str, Any]:
-        """Scalar figures of the run.
-
-        Parameters
-        ----------
-        window : int, optional
-            Average time series over the first ``window + 1`` samples only
-            (clipped to the run), so runs of different lengths compare fairly.
-
-        Returns
-        -------
-        dict
-            ``mean_cov_trace`` (m^2), ``rmse`` (m), ``final_goal_distance``
-            (true, m), ``reached``, ``steps``, ``mean_plan_time_s``,
-            ``entropy_reduction`` (``H[0] - H[end]``, nats: positive means the
-            belief gained information), ``filter_events`` (number of
-            degenerate-weight events the filter recovered from),
-            ``planner_failures``, ``path_length`` (m), ``control_effort``
-            (``sum |omega| dt``, rad), ``termination``.
-        """
-        n = self.cov_trace.size if window is None else min(int(window) + 1, self.cov_trace.size)
-        if n < 1:
-            raise InvalidInputError(f"window must be >= 0, got {window!r}")
-        err = self.error[:n]
-        ent = self.entropy[:n]
-        return {
-            "mean_cov_trace": float(np.mean(self.cov_trace[:n])),
-            "rmse": float(np.sqrt(np.mean(err * err))),
-            "final_goal_distance": float(np.hypot(*(self.truth[-1, :2] - self.goal))),
-            "reached": bool(self.reached),
-            "steps": self.steps,
-            "mean_plan_time_s": float(np.mean(self.plan_time)) if self.plan_time.size else 0.0,
-            "entropy_reduction": float(ent[0] - ent[-1]),
-            "filter_events": int(self.filter_events.get("degenerate", 0)),
-            "planner_failures": self.planner_failures,
-            "path_length": float(np.sum(np.hypot(*np.diff(self.truth[:, :2], axis=0).T))),
-            "control_effort": float(np.sum(np.abs(self.omega)) * self.dt),
-            "termination": self.termination,
-        }
-
-    def to_xarray(self) -> xarray.Dataset:
-        """Return the run as an ``xarray.Dataset`` (dims ``time``, ``step``, ``state``), netCDF-ready.
-
-        Returns
-        -------
-        xarray.Dataset
-            Arrays with units in attrs; scalar summary figures in ``attrs``.
-        """
-        import xarray as xr
-
-        t = np.arange(self.truth.shape[0]) * self.dt
-        ts = np.arange(self.steps) * self.dt
-        summ = self.summary()
-        attrs: dict[str, Any] = {k: (int(v) if isinstance(v, bool) else v) for k, v in summ.items()}
-        attrs.update({f"filter_events_{k}": int(v) for k, v in self.filter_events.items()})
-        attrs.update({k: v for k, v in self.meta.items() if isinstance(v, (str, int, float))})
-        attrs["goal_x"], attrs["goal_y"] = (float(self.goal[0]), float(self.goal[1]))
-        attrs["goal_radius"] = float(self.goal_radius)
-        return xr.Dataset(
-            {
-                "truth": (("time", "state"), self.truth, {"units": "m, m, rad"}),
-                "estimate": (("time", "state"), self.estimate, {"units": "m, m, rad"}),
-                "cov_trace": (("time",), self.cov_trace, {"units": "m2"}),
-                "entropy": (("time",), self.entropy, {"units": "nat"}),
-                "error": (("time",), self.error, {"units": "m"}),
-                "measured": (("time",), self.measured.astype(np.int8)),
-                "z": (("time",), self.z, {"units": "nT"}),
-                "omega": (("step",), self.omega, {"units": "rad/s"}),
-                "plan_time": (("step",), self.plan_time, {"units": "s"}),
-                "status": (("step",), np.asarray(self.status, dtype=str)),
-                "filter_event": (("step",), np.asarray(self.filter_event, dtype=str)),
-            },
-            coords={"time": ("time", t, {"units": "s"}), "step": ("step", ts, {"units": "s"}),
-                    "state": ("state", ["x", "y", "theta"])},
-            attrs=attrs,
-        )
+def _seed_label(rng: object, seq: np.random.SeedSequence) -> int | str:
+    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
+        return int(rng)
+    label = str(seq.entropy)
+    return label if not seq.spawn_key else f"{label} spawn_key {list(seq.spawn_key)}"
 
 
 def simulate(
@@ -214,6 +73,7 @@ def simulate(
     p0: ArrayLike | None = None,
     initial_estimate: ArrayLike | None = None,
     progress: bool = False,
+    map_name: str | None = None,
 ) -> Run:
     """Run one closed loop and record it.
 
@@ -241,11 +101,16 @@ def simulate(
         Where the filter starts; default the true start (as in the paper).
     progress : bool
         Show a tqdm progress bar.
+    map_name : str, optional
+        How the map is named in ``Run.meta["map"]`` (and run files): a built-in name or
+        a file; default the file the map was read from, else ``"unnamed"``.
 
     Returns
     -------
     Run
         The record; a planner failure never aborts the run (see ``Run.status``).
+        ``meta["seed"]`` reproduces it: the int seed given, else the entropy of the
+        seed sequence actually used (a string, with its spawn key when it has one).
     """
     if not isinstance(problem, GuidanceProblem):
         raise InvalidInputError(f"problem must be a GuidanceProblem, got {type(problem).__name__}")
@@ -369,6 +234,8 @@ def simulate(
         filter_events=ev,
         dt=veh.dt,
         meta={
+            "map": _map_label(problem, map_name),
+            "seed": _seed_label(rng, seq),
             "planner": planner.name,
             "w_goal": problem.w_goal,
             "w_obs": problem.w_obs,

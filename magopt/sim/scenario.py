@@ -11,7 +11,23 @@ take the map-scaled defaults, so a mission means the same on any map:
 * speed: one fifth of a map cell per step (0.05 m/s on the 0.25 m lab grid),
   position noise one fifth of the step;
 * initial filter spread: 0.4 cells in x and y (the paper's 0.1 m on the lab), 2 degrees in heading;
-* steps: three times the straight-line steps to the goal, plus 10.
+* steps: three times the straight-line steps to the goal, plus 10;
+* magnetometer: a reading every step (``sensor_rate=None``), no adaptive rate.
+
+Presets
+-------
+:data:`PRESETS` holds named missions; :meth:`Scenario.preset` builds one
+(keywords override its settings). ``"hardware"`` is the paper's hardware
+experiment (its section IV-B): the lab map, 0.2 m/s, three yaw rates -10, 0,
++10 deg/s, the magnetometer read at 0.25 Hz and at 0.5 Hz where the planner
+flags high information (:attr:`~magopt.guidance.planners.base.Plan.high_information`:
+the adaptive rate), start (-2, 0.5) heading east, goal (2, 2.5), 1000
+particles, the paper's ``P0 = diag(0.1^2, 0.1^2, (2 deg)^2)``, 100 nT noise,
+``W_goal = 1``, ``W_obs = 1.5``, a 5-step horizon and 1 s steps (0.2 m per
+step, so a reading every 4 steps, every 2 where informative). The paper does
+not give the robot's odometry noise (its motion capture supplied the pose
+increments); the preset keeps the package's default of one fifth of a step
+(4 cm per step), the paper's simulation ratio (1 cm per 5 cm step).
 
 Everything is SI (metres, seconds, radians); the only angle in degrees is
 ``actions_deg``, handed unchanged to the planners' keyword of that name.
@@ -25,6 +41,9 @@ Examples
 >>> run = sc.run("goal")
 >>> run.steps, run.meta["w_obs"]
 (20, 1.5)
+>>> hw = Scenario.preset("hardware")
+>>> hw.vehicle.speed, hw.actions_deg, hw.magnetometer().every, hw.magnetometer().fast_every
+(0.2, (-10.0, 0.0, 10.0), 4, 2)
 """
 
 from __future__ import annotations
@@ -33,6 +52,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -42,6 +62,7 @@ from magopt import _validate as v
 from magopt.errors import InvalidInputError
 from magopt.estimation.filtering import Filter
 from magopt.estimation.particle_filter import ParticleFilter
+from magopt.estimation.sensor import Magnetometer
 from magopt.estimation.vehicle import Unicycle
 from magopt.guidance.planners import make_planner, rate_options
 from magopt.guidance.planners.base import Planner
@@ -52,7 +73,7 @@ from magopt.maps.grid import MagneticMap
 from magopt.rng import RngLike
 from magopt.sim.closed_loop import Run, simulate
 
-__all__ = ["MISSIONS", "Scenario", "default_mission", "map_scale"]
+__all__ = ["MISSIONS", "PRESETS", "Scenario", "default_mission", "map_scale", "sensor_steps"]
 
 #: Start pose ``(x, y, theta)`` (m, m, rad) and goal ``(x, y)`` (m) of the built-in maps' standard missions.
 MISSIONS: dict[str, tuple[tuple[float, float, float], tuple[float, float]]] = {
@@ -61,6 +82,27 @@ MISSIONS: dict[str, tuple[tuple[float, float, float], tuple[float, float]]] = {
     # the paper's virtual scenario: past a single source at the origin
     "gaussian": ((-4.0, -4.0, math.radians(45.0)), (4.0, 4.0)),
 }
+
+#: Named missions (:meth:`Scenario.preset`): ``map`` (a built-in name or a map file) and :class:`Scenario` fields.
+PRESETS: MappingProxyType[str, MappingProxyType[str, Any]] = MappingProxyType({
+    # the paper's hardware run (section IV-B): Turtlebot 3 on the lab map, adaptive magnetometer rate
+    "hardware": MappingProxyType({
+        "map": "lab",
+        "start": (-2.0, 0.5, 0.0),
+        "goal": (2.0, 2.5),
+        "speed": 0.2,
+        "dt": 1.0,
+        "actions_deg": (-10.0, 0.0, 10.0),
+        "sensor_rate": 0.25,
+        "sensor_rate_high": 0.5,
+        "particles": 1000,
+        "p0_std": (0.1, 0.1, math.radians(2.0)),
+        "sigma": 100.0,
+        "w_goal": 1.0,
+        "w_obs": 1.5,
+        "horizon": 5,
+    }),
+})
 
 #: The paper's lab grid spacing, m: the unit of :func:`map_scale`.
 _LAB_SPACING = 0.25
@@ -110,6 +152,47 @@ def default_mission(m: MagneticMap, name: str | None = None) -> tuple[NDArray[np
     g = np.array([x0 + 0.85 * (x1 - x0), y0 + 0.85 * (y1 - y0)])
     th = math.atan2(g[1] - s[1], g[0] - s[0])
     return np.array([s[0], s[1], th]), g
+
+
+def sensor_steps(name: str, rate: float | None, dt: float) -> int | None:
+    """Return the steps between magnetometer readings at ``rate`` Hz with steps of ``dt`` s.
+
+    Parameters
+    ----------
+    name : str
+        Argument name for the message.
+    rate : float or None
+        Reading rate, Hz (> 0); ``None`` passes through.
+    dt : float
+        Step length, s (> 0).
+
+    Returns
+    -------
+    int or None
+        ``1 / (rate dt)``, which must be a whole number of steps >= 1.
+
+    Raises
+    ------
+    InvalidInputError
+        When the rate is not positive or is not one reading every whole number of steps.
+
+    Examples
+    --------
+    >>> sensor_steps("sensor_rate", 0.25, 1.0), sensor_steps("sensor_rate", None, 1.0)
+    (4, None)
+    """
+    if rate is None:
+        return None
+    r = v.positive(f"{name} (Hz)", rate)
+    period = 1.0 / (r * float(dt))
+    k = round(period)
+    if k < 1 or abs(period - k) > 1e-6 * period:
+        allowed = ", ".join(f"{1.0 / (j * dt):.4g}" for j in (1, 2, 3, 4, 5))
+        raise InvalidInputError(
+            f"{name} = {rate!r} Hz is not one reading every whole number of {dt:g} s steps "
+            f"(1 / (rate dt) = {period:.4g}); allowed: 1 / (k dt) Hz for k = 1, 2, ..., i.e. {allowed}, ..."
+        )
+    return int(k)
 
 
 def _floats(name: str, value: Any, n: int, *, low: float | None = None) -> tuple[float, ...] | None:
@@ -163,6 +246,13 @@ class Scenario:
     actions_deg : tuple of float, optional
         Discrete yaw rates, deg/s, of the planners built by :meth:`planner`
         (for ``goal`` and ``nlp`` the largest magnitude bounds the rate).
+    sensor_rate : float, optional
+        Magnetometer reading rate, Hz; one reading every ``1 / (sensor_rate dt)``
+        steps, which must be a whole number (default ``None``: every step).
+    sensor_rate_high : float, optional
+        The faster rate, Hz, used after a plan flags high information
+        (:attr:`~magopt.guidance.planners.base.Plan.high_information`: the
+        adaptive rate); ``>= sensor_rate``. Default ``None``: no adaptive rate.
     """
 
     map: MagneticMap
@@ -183,6 +273,8 @@ class Scenario:
     steps: int | None = None
     seed: int = 0
     actions_deg: tuple[float, ...] | None = None
+    sensor_rate: float | None = None
+    sensor_rate_high: float | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -203,6 +295,14 @@ class Scenario:
             if not acts:
                 raise InvalidInputError("actions_deg must hold at least one yaw rate (deg/s)")
             set_(self, "actions_deg", acts)
+        every = sensor_steps("sensor_rate", self.sensor_rate, v.positive("dt (s)", self.dt))
+        fast = sensor_steps("sensor_rate_high", self.sensor_rate_high, self.dt)
+        if fast is not None and fast > (1 if every is None else every):
+            raise InvalidInputError(
+                f"sensor_rate_high = {self.sensor_rate_high!r} Hz must be at least sensor_rate = "
+                f"{1.0 / self.dt if self.sensor_rate is None else self.sensor_rate!r} Hz (it is the faster rate)"
+            )
+        set_(self, "_sensor_steps", (1 if every is None else every, fast))
         # the vehicle and the problem check their own settings (weights, horizon, metric, sigma, dt, ...)
         start, goal = default_mission(self.map, self.map_name)
         if self.start is not None:
@@ -217,6 +317,12 @@ class Scenario:
             metric=self.metric, sigma=self.sigma,
         )
         if not bool(self.map.contains(start[None, :2])[0]):
+            (x0, x1), (y0, y1) = self.map.bounds
+            if x0 <= start[0] <= x1 and y0 <= start[1] <= y1:  # issue 13: inside the bounds, so in a hole
+                raise InvalidInputError(
+                    f"start {start[:2].tolist()} is in a masked (no-data) region of the map: pick a start in a "
+                    "valid cell"
+                )
             raise InvalidInputError(f"start {start[:2].tolist()} is outside the map {self.map.bounds}")
         set_(self, "_start_pose", start)
         set_(self, "_problem", prob)
@@ -243,6 +349,27 @@ class Scenario:
             return cls(source, **settings)
         name = source if isinstance(source, str) and source in builtin_names() else None
         return cls(resolve(source if isinstance(source, str) else Path(source)), map_name=name, **settings)
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> Scenario:
+        """Build a named mission of :data:`PRESETS` (e.g. ``"hardware"``, the paper's hardware run).
+
+        Parameters
+        ----------
+        name : str
+            A key of :data:`PRESETS`.
+        **overrides
+            Fields of :class:`Scenario` (and ``map``: a built-in name, a map file
+            or a map) replacing the preset's.
+
+        Returns
+        -------
+        Scenario
+            The mission.
+        """
+        v.choice("preset", name, tuple(PRESETS))
+        settings = {**PRESETS[name], **overrides}
+        return cls.from_map(settings.pop("map"), **settings)
 
     # ------------------------------------------------------------------ resolved settings
     @property
@@ -319,7 +446,8 @@ class Scenario:
             Keyword arguments of the planner's constructor; an ``actions_deg``
             option replaces the scenario's ``actions_deg`` (which sets
             ``actions_deg`` of ``dp`` and ``eer`` and, unless given,
-            ``max_rate_deg`` of ``goal`` and ``nlp``: the largest magnitude).
+            ``max_rate_deg`` of ``goal`` and ``nlp``: the largest magnitude); ``eer``
+            gets ``reading_every`` from ``sensor_rate`` unless given.
 
         Returns
         -------
@@ -327,7 +455,22 @@ class Scenario:
             The planner.
         """
         actions = options.pop("actions_deg", self.actions_deg)
+        if name == "eer" and "reading_every" not in options:  # the EER planner expects the scenario's slow rate
+            options["reading_every"] = self._sensor_steps[0]  # type: ignore[attr-defined]
         return make_planner(name, self.problem(), **{**rate_options(name, actions), **options})
+
+    def magnetometer(self) -> Magnetometer:
+        """Build the truth magnetometer: the scenario's map and noise, read at ``sensor_rate``.
+
+        The adaptive rate is on when ``sensor_rate_high`` is set.
+
+        Returns
+        -------
+        Magnetometer
+            ``every`` and ``fast_every`` in steps (:func:`sensor_steps`).
+        """
+        every, fast = self._sensor_steps  # type: ignore[attr-defined]
+        return Magnetometer(self.map, sigma=self.sigma, every=every, fast_every=fast)
 
     def particle_filter(self) -> ParticleFilter:
         """Build a particle filter of ``particles`` particles with the scenario's map, vehicle and sigma.
@@ -367,5 +510,6 @@ class Scenario:
         flt = self.particle_filter() if filter is None else filter
         return simulate(
             self.problem(), pl, flt, start=self.start_pose, steps=self.max_steps,
-            rng=self.seed if rng is None else rng, p0=self.p0, progress=progress,
+            rng=self.seed if rng is None else rng, p0=self.p0, progress=progress, sensor=self.magnetometer(),
+            map_name=self.map_name,
         )

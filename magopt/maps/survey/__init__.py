@@ -92,8 +92,9 @@ from __future__ import annotations
 
 from magopt.maps.survey.build import build_map
 from magopt.maps.survey.compare import MapComparison, compare
-from magopt.maps.survey.fit import CVScore, Smoothing, SurveyFit
+from magopt.maps.survey.fit import CVScore, HoldoutError, Smoothing, SurveyFit
 from magopt.maps.survey.readings import Survey, SyntheticSurvey, synthetic_survey
+from magopt.maps.survey.synthetic import corridor_log, indoor_field
 
 # tuning constants and type aliases of the steps, reachable as before (``survey.MIN_READINGS``, ...)
 from magopt.maps.survey.build import DEFAULT_CV_GRID as DEFAULT_CV_GRID  # isort: skip
@@ -113,6 +114,7 @@ from magopt.maps.survey.solve import TRACE_PROBES as TRACE_PROBES  # isort: skip
 
 __all__ = [
     "CVScore",
+    "HoldoutError",
     "MapComparison",
     "Smoothing",
     "Survey",
@@ -120,5 +122,7 @@ __all__ = [
     "SyntheticSurvey",
     "build_map",
     "compare",
+    "corridor_log",
+    "indoor_field",
     "synthetic_survey",
 ]

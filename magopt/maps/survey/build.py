@@ -1,4 +1,4 @@
-"""Building a map from a survey: :func:`build_map` (pilot, threshold, cross-validation, fit, mask, result).
+"""Building a map from a survey: :func:`build_map` (paths, pilot, threshold, cross-validation, fit, mask, result).
 
 Part of :mod:`magopt.maps.survey` (the formulation is in its docstring).
 """
@@ -18,8 +18,18 @@ from numpy.typing import NDArray
 from magopt import _validate
 from magopt.errors import InvalidInputError, SurveyError
 from magopt.maps.grid import MagneticMap
-from magopt.maps.survey.fit import CVScore, Smoothing, SurveyFit
-from magopt.maps.survey.operators import Interpolation, _check_heading_spread, _Grid, _Problem, build_problem, make_grid
+from magopt.maps.survey.fit import CVScore, HoldoutError, Smoothing, SurveyFit
+from magopt.maps.survey.operators import (
+    Interpolation,
+    _check_heading_spread,
+    _Grid,
+    _Problem,
+    build_problem,
+    extent_inside,
+    make_grid,
+)
+from magopt.maps.survey.paths import PathInfo, path_info
+from magopt.maps.survey.paths import cv_folds as assign_folds
 from magopt.maps.survey.readings import Survey, _readonly
 from magopt.maps.survey.solve import (
     _SOLVERS,
@@ -31,14 +41,19 @@ from magopt.maps.survey.solve import (
     _pilot_sigma,
     _pilot_window,
     _robust_sigma,
+    irls,
+    local_reference,
 )
 from magopt.rng import RngLike, as_generator
 
-__all__ = ["DEFAULT_CV_GRID", "OUTLIER_K", "REFIT_TOL", "Loss", "build_map"]
+__all__ = ["CLIP_K", "CV_ITERS", "DEFAULT_CV_GRID", "MAX_ABS_VALUE", "OUTLIER_K", "REFIT_TOL", "Loss", "build_map"]
 
 OUTLIER_K = 3.0  # readings beyond this many robust sigmas (and in Huber's linear zone) are flagged
 REFIT_TOL = 0.25  # refit once if the noise scale moved by more than this fraction
-DEFAULT_CV_GRID = (1e-2, 1e-1, 1.0, 10.0, 100.0)
+DEFAULT_CV_GRID = (1e-2, 1e-1, 1.0, 10.0, 1e2, 1e3, 1e4)  # times Smoothing(): m from 1e-6 to 1
+CV_ITERS = 1  # reweighted solves per cross-validation fit (weights from the pilot: a weighted least-squares surrogate)
+CLIP_K = 1000.0  # readings beyond this many (threshold + local spread) of their local reference are pulled in
+MAX_ABS_VALUE = 1e150  # nT; beyond this a value's square overflows float64: not a reading
 
 Loss = Literal["huber", "lsq"]
 
@@ -50,44 +65,36 @@ def _loss(r: NDArray[np.float64], huber: float | None) -> NDArray[np.float64]:
     return np.where(ar <= huber, r * r, 2.0 * huber * ar - huber * huber)
 
 
-def _folds(
-    px: NDArray[np.float64], py: NDArray[np.float64], k: int, cell: float, gen: np.random.Generator
-) -> NDArray[np.int64]:
-    """Fold index per reading; readings at the same position share a fold."""
-    key = np.round(np.column_stack([px, py]) / (1e-6 * cell)).astype(np.int64)
-    _, group = np.unique(key, axis=0, return_inverse=True)
-    group = np.asarray(group).ravel()
-    ngroups = int(group.max()) + 1
-    if ngroups < k:
-        raise SurveyError(f"cross-validation needs at least {k} distinct positions, the survey has {ngroups}")
-    fold_of_group = gen.permutation(ngroups) % k
-    return fold_of_group[group]
-
-
 def _cross_validate(
     prob: _Problem,
     v: NDArray[np.float64],
-    base: Smoothing,
-    grid_factors: Sequence[float],
+    r0: NDArray[np.float64],
+    candidates: Sequence[Smoothing],
     folds: NDArray[np.int64],
     k: int,
-    huber: float | None,
-    solver: str,
-) -> tuple[CVScore, ...]:
-    scores = []
-    for factor in grid_factors:
-        sm = base.scaled(factor)
+    threshold: float | None,
+    sigma: float,
+) -> tuple[tuple[CVScore, ...], list[NDArray[np.float64]]]:
+    """Held-out scores of each candidate: fit on k-1 folds (Huber IRLS from the pilot's residuals ``r0``), predict one.
+
+    ``v`` and ``threshold`` are in nT; scores are in noise units (``sigma``).
+    Returns the scores and, per candidate, the held-out residuals (nT) of every reading.
+    """
+    scores, residuals = [], []
+    for sm in candidates:
+        r_out = np.empty(v.size)
         per_fold = []
         for f in range(k):
             train = folds != f
-            a_tr = prob.a[train]
             lmat = prob.penalty_matrix(sm.as_tuple(), int(train.sum()))
-            z, _ = _cvx_fit(a_tr, v[train], lmat, huber, solver)
-            r = v[~train] - prob.a[~train] @ z
-            per_fold.append(float(np.mean(_loss(r, huber))))
+            z, _ = irls(prob, prob.a[train], v[train], lmat, threshold, r0[train], CV_ITERS)
+            r_out[~train] = v[~train] - prob.a[~train] @ z
+            thr_s = None if threshold is None else threshold / sigma
+            per_fold.append(float(np.mean(_loss(r_out[~train] / sigma, thr_s))))
         arr = np.asarray(per_fold)
-        scores.append(CVScore(sm, float(arr.mean()), float(arr.std(ddof=1) / math.sqrt(k)) if k > 1 else 0.0))
-    return tuple(scores)
+        scores.append(CVScore(sm, float(arr.mean()), float(arr.std(ddof=1) / math.sqrt(k))))
+        residuals.append(r_out)
+    return tuple(scores), residuals
 
 
 def _mask(grid: _Grid, px: NDArray[np.float64], py: NDArray[np.float64], radius: float) -> NDArray[np.bool_]:
@@ -101,17 +108,24 @@ def _mask(grid: _Grid, px: NDArray[np.float64], py: NDArray[np.float64], radius:
     return (dist <= radius * (1 + 1e-9)).reshape(grid.ny, grid.nx)
 
 
-def _default_mask_radius(grid: _Grid, px: NDArray[np.float64], py: NDArray[np.float64]) -> float:
-    """Return ``max(1.5 cell, 3 * median node-to-nearest-reading distance)``.
+def _default_mask_radius(grid: _Grid, px: NDArray[np.float64], py: NDArray[np.float64], info: PathInfo) -> float:
+    """Return ``max(1.5 cell, 3 * median node-to-nearest-reading distance)``, and on paths at least ``0.75 d_across``.
 
-    It covers the regular gaps between survey lines while masking holes.
+    It covers the regular gaps between survey lines (and between the paths
+    of a robot log) while masking holes.
     """
     from scipy.spatial import cKDTree
 
     gx, gy = np.meshgrid(grid.x, grid.y)
     tree = cKDTree(np.unique(np.column_stack([px, py]), axis=0))
     dist, _ = tree.query(np.column_stack([gx.ravel(), gy.ravel()]), k=1)
-    return float(max(1.5 * grid.cell, 3.0 * float(np.median(dist))))
+    radius = max(1.5 * grid.cell, 3.0 * float(np.median(dist)))
+    return float(max(radius, 0.75 * info.d_across) if info.along_paths else radius)
+
+
+def _trajectory_cell(info: PathInfo) -> float:
+    """Default cell of a survey along paths: half the across-path spacing, at least two along-path steps."""
+    return float(f"{max(0.5 * info.d_across, 2.0 * info.d_along):.2g}")
 
 
 # ---------------------------------------------------------------------------- build
@@ -124,23 +138,27 @@ def _magopt_version() -> str:
         return "unknown"
 
 
-def _as_smoothing(smoothing: float | Smoothing | str | Sequence[float]) -> Smoothing | None:
+def _as_smoothing(smoothing: float | Smoothing | str | Sequence[float]) -> Smoothing | str:
+    """Return a :class:`Smoothing`, or the word ``"cv"`` or ``"auto"``."""
     if isinstance(smoothing, Smoothing):
         return smoothing
     if isinstance(smoothing, str):
-        if smoothing.strip().lower() == "cv":
-            return None
+        word = smoothing.strip().lower()
+        if word in ("cv", "auto"):
+            return word
         try:
             return _as_smoothing(float(smoothing))
         except ValueError:
             raise InvalidInputError(
-                f"smoothing must be a number >= 0, a Smoothing, (m, a, b) or 'cv', got {smoothing!r}"
+                f"smoothing must be a number >= 0, a Smoothing, (m, a, b), 'cv' or 'auto', got {smoothing!r}"
             ) from None
     if isinstance(smoothing, (int, float)) and not isinstance(smoothing, bool):
         return Smoothing(float(smoothing), float(smoothing), float(smoothing))
     if isinstance(smoothing, Sequence) and len(smoothing) == 3:
         return Smoothing(*(float(s) for s in smoothing))
-    raise InvalidInputError(f"smoothing must be a number >= 0, a Smoothing, (m, a, b) or 'cv', got {smoothing!r}")
+    raise InvalidInputError(
+        f"smoothing must be a number >= 0, a Smoothing, (m, a, b), 'cv' or 'auto', got {smoothing!r}"
+    )
 
 
 def build_map(
@@ -148,7 +166,7 @@ def build_map(
     cell: float | None = None,
     *,
     extent: tuple[tuple[float, float], tuple[float, float]] | None = None,
-    smoothing: float | Smoothing | Sequence[float] | str = Smoothing(),  # noqa: B008
+    smoothing: float | Smoothing | Sequence[float] | str = "auto",
     loss: Loss = "huber",
     huber: float | None = None,
     mask_radius: float | None = None,
@@ -157,44 +175,52 @@ def build_map(
     solver: str = "OSQP",
     cv_folds: int = 5,
     cv_grid: Sequence[float] = DEFAULT_CV_GRID,
+    holdout: bool = True,
     stderr: bool = True,
     rng: RngLike = 0,
 ) -> SurveyFit:
     """Fit a :class:`~magopt.maps.grid.MagneticMap` (and heading model) to scattered survey readings.
 
     See the module documentation for the model, the objective and why its
-    weights are scale-free.
+    weights are scale-free, and :mod:`magopt.maps.survey.paths` for how
+    paths are found in a log.
 
     Parameters
     ----------
     survey : Survey
         The readings (at least :data:`MIN_READINGS`, spread in 2-D).
     cell : float, optional
-        Grid cell size, metres. Default: the larger of the median distance
-        between neighbouring distinct reading positions and the side of the
-        survey's bounding-box area per position, to 2 significant digits (the
-        node spacing of a survey taken at grid nodes).
+        Grid cell size, metres. Default, for a survey along paths (a robot
+        log: across-path spacing over 3 along-path steps): half the
+        across-path spacing, at least two along-path steps; otherwise the
+        larger of the median distance between neighbouring distinct reading
+        positions and the side of the survey's bounding-box area per
+        position (the node spacing of a survey taken at grid nodes); to 2
+        significant digits.
     extent : ((xmin, xmax), (ymin, ymax)), optional
         Area to map, metres; readings outside are dropped. Default: the
         readings' bounding box. Nodes start at ``(xmin, ymin)`` and cover the
         extent.
-    smoothing : float or Smoothing or (m, a, b) or "cv", optional
+    smoothing : float or Smoothing or (m, a, b) or "cv" or "auto", optional
         Smoothing weights (dimensionless): a number applies to all three
-        fields; ``"cv"`` chooses a multiple of the default weights by k-fold
-        cross-validation. Default ``Smoothing()``: ``m=1e-4`` (barely
-        smooths the anomaly: surveys at nodes resolve sharp features) and
-        ``a=b=0.3`` (the heading coefficients vary slowly, and smoothing them
-        gives the redundancy that exposes outliers when a node has only a
-        few headings).
+        fields; ``"cv"`` chooses a multiple (``cv_grid``) of ``Smoothing()``
+        by cross-validation over held-out path segments or spatial blocks;
+        ``"auto"`` (default) is ``"cv"`` for a survey along paths or at
+        scattered positions and ``Smoothing()`` for a survey at the nodes of
+        a lattice (``m=1e-4``: barely smooths the anomaly, as readings at
+        nodes resolve sharp features; ``a=b=0.3``: the heading coefficients
+        vary slowly, and smoothing them exposes outliers when a node has
+        only a few headings).
     loss : {"huber", "lsq"}, optional
         Data loss: robust Huber (default) or least squares.
     huber : float, optional
         Huber threshold, nT. Default ``1.345`` times the robust noise scale of
-        a pilot least-squares fit.
+        the robust pilot fit.
     mask_radius : float, optional
         Nodes farther than this (metres) from every reading are masked:
         outside the returned map. Default ``max(1.5 cell, 3 median
-        node-to-reading distance)``; ``math.inf`` disables masking.
+        node-to-reading distance)``, and on paths at least 0.75 across-path
+        spacings; ``math.inf`` disables masking.
     heading_model : bool, optional
         Fit the heading coefficients ``a``, ``b``. Default: when the survey
         has headings. ``True`` without headings is an error.
@@ -206,15 +232,21 @@ def build_map(
         field's curvature, which for scattered readings shows as a bias of
         the node values). Readings exactly at nodes see one node either way.
     solver : {"OSQP", "CLARABEL", "SCS"}, optional
-        cvxpy solver (all ship with cvxpy). OSQP is the fastest measured on
-        this problem; Clarabel (interior point) is more accurate and slower.
+        cvxpy solver of the final fit (all ship with cvxpy). OSQP is the
+        fastest measured on this problem; Clarabel (interior point) is more
+        accurate and slower.
     cv_folds : int, optional
-        Folds of the cross-validation (readings at one position stay together).
+        Folds of the cross-validation (held-out units: path segments or
+        spatial blocks of two across-path spacings).
     cv_grid : sequence of float, optional
-        Multipliers of the default weights tried by the cross-validation.
+        Multipliers of ``Smoothing()`` tried by the cross-validation.
+    holdout : bool, optional
+        Estimate the error of predicting readings on held-out paths with the
+        weights used (``fit.holdout``; done anyway by the cross-validation).
     stderr : bool, optional
         Compute per-node standard errors (two sparse solves per probe
-        colour; about as costly as the fit on large grids).
+        colour; about as costly as the fit on large grids); they are stored
+        in the map (``fit.map.std``, ``fit.map.value_std``).
     rng : numpy.random.Generator or int or None, optional
         Randomness of the fold assignment and trace probes; the default seed
         makes builds reproducible.
@@ -222,15 +254,15 @@ def build_map(
     Returns
     -------
     SurveyFit
-        The map, residuals, outliers, noise scale, standard errors and
-        diagnostics; provenance is in ``fit.map.attrs``.
+        The map, residuals, outliers, noise scale, standard errors, held-out
+        error and diagnostics; provenance is in ``fit.map.attrs``.
 
     Raises
     ------
     SurveyError
-        Too few readings, readings at one point or on one line, a grid with
-        fewer than 4 nodes per axis, headings that cannot determine a heading
-        model, or bad options.
+        Too few readings, readings at one point or on one line, a value
+        beyond :data:`MAX_ABS_VALUE`, a grid with fewer than 4 nodes per
+        axis, headings that cannot determine a heading model, or bad options.
     SolverError
         The convex solver failed.
     """
@@ -259,10 +291,21 @@ def build_map(
     factors = [float(f) for f in cv_grid]
     if not factors or any(not (math.isfinite(f) and f >= 0) for f in factors):
         raise InvalidInputError(f"cv_grid must be a non-empty sequence of numbers >= 0, got {cv_grid!r}")
+    big = np.abs(survey.value) > MAX_ABS_VALUE
+    if np.any(big):
+        k = int(np.flatnonzero(big)[0])
+        raise SurveyError(
+            f"survey value {float(survey.value[k])!r} nT at reading {k} is beyond +-{MAX_ABS_VALUE:g} nT (its square "
+            "overflows float64): not a field reading; remove it"
+        )
     gen = as_generator(rng)
 
-    grid, inside = make_grid(survey, cell, extent)
+    # 0. paths, grid, problem
+    inside = extent_inside(survey, extent)
     s = survey.subset(inside) if not np.all(inside) else survey
+    info = path_info(s)
+    grid, inside = make_grid(s, _trajectory_cell(info) if cell is None and info.along_paths else cell, extent)
+    s = s.subset(inside) if not np.all(inside) else s
     fit_heading = s.has_heading if heading_model is None else bool(heading_model)
     if fit_heading:
         if s.heading is None:
@@ -272,42 +315,80 @@ def build_map(
     prob = build_problem(grid, s, interpolation, fit_heading)
     a, fields = prob.a, prob.fields
     offset = float(np.median(s.value))
-    v_nt = s.value - offset
+    v_raw = s.value - offset
     timings.append(("setup", time.perf_counter() - t_start))
 
-    # 1. pilot least squares -> robust noise scale
+    # 1. robust pilot -> noise scale (never least squares); gross outliers pulled in (exact for the Huber fit)
     t0 = time.perf_counter()
-    base = sm_given if sm_given is not None else Smoothing()
+    mode = sm_given if isinstance(sm_given, str) else "given"
+    if mode == "auto":
+        mode = "given" if info.lattice else "cv"
+    base = sm_given if isinstance(sm_given, Smoothing) else Smoothing()
+    ref, spread, scale0 = local_reference(s.x, s.y, v_raw)
+    floor = SIGMA_FLOOR * max(float(np.std(np.clip(v_raw, *np.percentile(v_raw, [1, 99])))), 1e-300)
     pilot_grid, pilot_keep = _pilot_window(grid, s)
-    if pilot_grid is grid:
-        sigma = _pilot_sigma(prob, v_nt, base.as_tuple(), loss == "huber", gen)
-    else:
-        pilot_prob = build_problem(pilot_grid, s.subset(pilot_keep), interpolation, fit_heading)
-        sigma = _pilot_sigma(pilot_prob, v_nt[pilot_keep], base.as_tuple(), loss == "huber", gen)
-    # floor of the working noise scale: noise-free (synthetic) data would otherwise give 0
-    floor = SIGMA_FLOOR * max(float(np.std(v_nt)), 1e-300)
-    sigma = max(sigma, floor)
-    timings.append(("pilot", time.perf_counter() - t0))
+    pilot_prob = (
+        prob if pilot_grid is grid else build_problem(pilot_grid, s.subset(pilot_keep), interpolation, fit_heading)
+    )
+    robust = loss == "huber"
+    sigma, pilot_pred = _pilot_sigma(
+        pilot_prob, v_raw[pilot_keep], base.as_tuple(), robust, ref[pilot_keep], scale0, floor, gen
+    )
 
     def threshold(sig: float) -> float | None:
         if loss == "lsq":
             return None
         return huber if huber is not None else HUBER_K * sig
 
-    # 2. cross-validation of the smoothing weights
+    v_nt = v_raw
+    if robust:
+        bound = CLIP_K * (float(threshold(sigma)) + spread)  # type: ignore[arg-type]
+        v_nt = np.clip(v_raw, ref - bound, ref + bound)
+    timings.append(("pilot", time.perf_counter() - t0))
+
+    # 2. cross-validation of the smoothing weights (or of the given ones: the held-out error)
     solves = 0
     cv_scores: tuple[CVScore, ...] | None = None
-    if sm_given is None:
+    held: HoldoutError | None = None
+    chosen = base
+    folds: NDArray[np.int64] | None = None
+    if mode == "cv" or holdout:
         t0 = time.perf_counter()
-        folds = _folds(s.x, s.y, int(cv_folds), grid.cell, gen)
-        m_thr = threshold(sigma)
-        cv_thr = None if m_thr is None else m_thr / sigma
-        cv_scores = _cross_validate(prob, v_nt / sigma, base, factors, folds, int(cv_folds), cv_thr, solver_name)
-        solves += len(factors) * int(cv_folds)
-        chosen = min(cv_scores, key=lambda c: c.score).smoothing
+        sub = s.subset(pilot_keep) if pilot_grid is not grid else s
+        try:
+            folds, kind = assign_folds(
+                sub, path_info(sub) if sub is not s else info, int(cv_folds), gen, min_block=4.0 * grid.cell
+            )
+        except SurveyError:
+            if mode == "cv":
+                raise
+            folds = None  # too small to hold anything out: no held-out estimate
+    if folds is not None:
+        cands = [base.scaled(f) for f in factors] if mode == "cv" else [base]
+        scores, res = _cross_validate(
+            pilot_prob,
+            v_nt[pilot_keep],
+            v_nt[pilot_keep] - pilot_pred,
+            cands,
+            folds,
+            int(cv_folds),
+            threshold(sigma),
+            sigma,
+        )
+        best = int(np.argmin([c.score for c in scores]))
+        chosen = scores[best].smoothing
+        if mode == "cv":
+            cv_scores = scores
+        r_best = res[best]
+        held = HoldoutError(
+            rms=float(np.sqrt(np.mean(r_best**2))),
+            robust_rms=_robust_sigma(r_best, 0.0),
+            score=scores[best].score,
+            folds=int(cv_folds),
+            kind=kind,
+            n_readings=int(r_best.size),
+        )
         timings.append(("cross-validation", time.perf_counter() - t0))
-    else:
-        chosen = sm_given
 
     # 3. the cvxpy fit (in units of the noise scale), refit once if the noise scale moved
     t0 = time.perf_counter()
@@ -334,7 +415,7 @@ def build_map(
     # 4. diagnostics
     t0 = time.perf_counter()
     zs = z * sigma_fit
-    residuals = r * sigma_fit
+    residuals = v_raw - a @ zs
     k = grid.k
     m_nodes = zs[:k] + offset
     shape = (grid.ny, grid.nx)
@@ -354,7 +435,7 @@ def build_map(
         se_m = se[:k].reshape(shape)
         if fields == 3:
             se_h = np.stack([se[k : 2 * k].reshape(shape), se[2 * k :].reshape(shape)])
-    radius = _default_mask_radius(grid, s.x, s.y) if mask_radius is None else float(mask_radius)
+    radius = _default_mask_radius(grid, s.x, s.y, info) if mask_radius is None else float(mask_radius)
     valid = _mask(grid, s.x, s.y, radius)
     cell_ok = valid[:-1, :-1] & valid[1:, :-1] & valid[:-1, 1:] & valid[1:, 1:]
     if not np.any(cell_ok):
@@ -378,7 +459,12 @@ def build_map(
         "smoothing_m": chosen.m,
         "smoothing_a": chosen.a,
         "smoothing_b": chosen.b,
-        "smoothing_chosen_by": "cross-validation" if cv_scores else "user",
+        "smoothing_chosen_by": "cross-validation"
+        if cv_scores
+        else ("user" if isinstance(sm_given, Smoothing) else "default (survey at lattice nodes)"),
+        "paths": info.source,
+        "path_spacing_along_m": float(info.d_along),
+        "path_spacing_across_m": float(info.d_across),
         "loss": "huber" if thr is not None else "least_squares",
         "solver": solver_name,
         "solver_status": status,
@@ -392,10 +478,18 @@ def build_map(
     }
     if thr is not None:
         attrs["huber_nT"] = float(thr)
-    if cv_scores:
-        attrs["cv_folds"] = int(cv_folds)
+    if held is not None:
+        attrs.update(cv_folds=held.folds, cv_kind=held.kind, cv_rms_nT=held.rms, cv_robust_rms_nT=held.robust_rms)
     fitted = MagneticMap.from_grid(
-        grid.x, grid.y, m_nodes.reshape(shape), smoothing=0.0, heading_cos=hc, heading_sin=hs, mask=valid, attrs=attrs
+        grid.x,
+        grid.y,
+        m_nodes.reshape(shape),
+        smoothing=0.0,
+        heading_cos=hc,
+        heading_sin=hs,
+        mask=valid,
+        attrs=attrs,
+        std=se_m,
     )
     timings.append(("diagnostics", time.perf_counter() - t0))
     return SurveyFit(
@@ -420,4 +514,5 @@ def build_map(
         status=status,
         solve_count=solves,
         timings=tuple(timings),
+        holdout=held,
     )

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from magopt.errors import InvalidInputError
 from magopt.maps.grid import MagneticMap
 
-__all__ = ["CVScore", "Smoothing", "SurveyFit"]
+__all__ = ["CVScore", "HoldoutError", "Smoothing", "SurveyFit"]
 
 
 # ---------------------------------------------------------------------------- fit options and result
@@ -98,6 +98,35 @@ class CVScore:
     spread: float
 
 
+@dataclass(frozen=True)
+class HoldoutError:
+    """Expected error of the map on readings of a new path: cross-validation over held-out path segments or blocks.
+
+    Parameters
+    ----------
+    rms : float
+        RMS of the held-out residuals (reading minus the prediction of a fit
+        that did not see it), nT; includes the sensor noise and outliers.
+    robust_rms : float
+        ``1.4826 MAD`` of the held-out residuals, nT (insensitive to outliers).
+    score : float
+        Mean held-out loss per reading, noise units (what the weights were chosen by).
+    folds : int
+        Number of folds.
+    kind : str
+        What was held out (``"path segments of L m"`` or ``"spatial blocks of L m"``).
+    n_readings : int
+        Readings scored (the cross-validation window on large surveys).
+    """
+
+    rms: float
+    robust_rms: float
+    score: float
+    folds: int
+    kind: str
+    n_readings: int
+
+
 @dataclass(frozen=True, eq=False)
 class SurveyFit:
     """Result of :func:`build_map`.
@@ -152,6 +181,9 @@ class SurveyFit:
         Number of cvxpy solves (final fit, refit and cross-validation).
     timings : tuple of (str, float)
         Wall time of each stage, seconds.
+    holdout : HoldoutError or None
+        Expected error on held-out paths with the weights used (``None`` when
+        ``holdout=False`` and no cross-validation ran).
     """
 
     map: MagneticMap
@@ -175,6 +207,7 @@ class SurveyFit:
     status: str
     solve_count: int
     timings: tuple[tuple[str, float], ...] = field(default=())
+    holdout: HoldoutError | None = None
 
     @property
     def n_outliers(self) -> int:
@@ -217,6 +250,12 @@ class SurveyFit:
         if self.stderr is not None:
             se = self.stderr[valid]
             lines.append(f"std error:  m median {np.median(se):.3g} {u}, max {np.max(se):.3g} {u} (valid nodes)")
+        if self.holdout is not None:
+            h = self.holdout
+            lines.append(
+                f"held out:   RMS {h.rms:.4g} {u}, robust {h.robust_rms:.4g} {u} (expected error on a new path: "
+                f"{h.folds}-fold cross-validation over {h.kind}, {h.n_readings} readings)"
+            )
         lines.append(f"solver:     {self.solver} ({self.status}), {self.solve_count} solve(s)")
         lines.append(
             "time:       " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings) + f" (total {self.build_time:.2f} s)"

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import scipy.sparse as sp
@@ -25,6 +25,7 @@ __all__ = [
     "RIDGE",
     "Interpolation",
     "build_problem",
+    "extent_inside",
     "make_grid",
 ]
 
@@ -119,25 +120,8 @@ def make_grid(
     inside : ndarray of bool, shape (N,)
         Readings inside the grid.
     """
-    if extent is None:
-        (x0, x1), (y0, y1) = survey.bounds
-        inside = np.ones(len(survey), dtype=bool)
-    else:
-        try:
-            (x0, x1), (y0, y1) = (
-                (float(extent[0][0]), float(extent[0][1])),
-                (float(extent[1][0]), float(extent[1][1])),
-            )
-        except (TypeError, ValueError, IndexError):
-            raise SurveyError(f"extent must be ((xmin, xmax), (ymin, ymax)) in metres, got {extent!r}") from None
-        if not all(map(math.isfinite, (x0, x1, y0, y1))) or x1 <= x0 or y1 <= y0:
-            raise SurveyError(f"extent must be finite with xmin < xmax and ymin < ymax, got {extent!r}")
-        inside = (survey.x >= x0) & (survey.x <= x1) & (survey.y >= y0) & (survey.y <= y1)
-        if int(inside.sum()) < MIN_READINGS:
-            raise SurveyError(
-                f"only {int(inside.sum())} of {len(survey)} readings lie inside the extent {extent!r}; "
-                f"at least {MIN_READINGS} are needed"
-            )
+    (x0, x1), (y0, y1) = survey.bounds if extent is None else _extent_box(extent)
+    inside = extent_inside(survey, extent)
     px, py = survey.x[inside], survey.y[inside]
     _check_geometry(px, py)
     if cell is None:
@@ -153,6 +137,51 @@ def make_grid(
             f"a {gx.size} x {gy.size} grid at cell {cell:g} m exceeds {MAX_NODES} nodes; choose a larger cell"
         )
     return _Grid(gx, gy, float(cell)), inside
+
+
+def _extent_box(extent: Any) -> tuple[tuple[float, float], tuple[float, float]]:
+    try:
+        (x0, x1), (y0, y1) = (
+            (float(extent[0][0]), float(extent[0][1])),
+            (float(extent[1][0]), float(extent[1][1])),
+        )
+    except (TypeError, ValueError, IndexError):
+        raise SurveyError(f"extent must be ((xmin, xmax), (ymin, ymax)) in metres, got {extent!r}") from None
+    if not all(map(math.isfinite, (x0, x1, y0, y1))) or x1 <= x0 or y1 <= y0:
+        raise SurveyError(f"extent must be finite with xmin < xmax and ymin < ymax, got {extent!r}")
+    return (x0, x1), (y0, y1)
+
+
+def extent_inside(survey: Survey, extent: tuple[tuple[float, float], tuple[float, float]] | None) -> NDArray[np.bool_]:
+    """Select the readings inside an extent ``((xmin, xmax), (ymin, ymax))`` (all for ``None``).
+
+    Parameters
+    ----------
+    survey : Survey
+        The readings.
+    extent : ((xmin, xmax), (ymin, ymax)) or None
+        Area, metres.
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
+        Readings inside (edges included).
+
+    Raises
+    ------
+    SurveyError
+        A malformed extent, or fewer than :data:`MIN_READINGS` readings inside.
+    """
+    if extent is None:
+        return np.ones(len(survey), dtype=bool)
+    (x0, x1), (y0, y1) = _extent_box(extent)
+    inside = (survey.x >= x0) & (survey.x <= x1) & (survey.y >= y0) & (survey.y <= y1)
+    if int(inside.sum()) < MIN_READINGS:
+        raise SurveyError(
+            f"only {int(inside.sum())} of {len(survey)} readings lie inside the extent {extent!r}; "
+            f"at least {MIN_READINGS} are needed"
+        )
+    return inside
 
 
 def _check_geometry(px: NDArray[np.float64], py: NDArray[np.float64]) -> None:

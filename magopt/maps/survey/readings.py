@@ -17,13 +17,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from magopt import _validate
+from magopt._atomic import atomic_open
 from magopt.errors import SurveyError
 from magopt.maps.grid import MagneticMap
 from magopt.rng import RngLike, as_generator
 
 __all__ = ["Survey", "SyntheticSurvey", "synthetic_survey"]
 
-_CSV_COLUMNS = ("x", "y", "heading_deg", "value")
+_CSV_COLUMNS = ("x", "y", "heading_deg", "value", "line", "time")
+_ALIASES = {"track": "line"}  # other names accepted in a CSV header
+_HEADERLESS = {3: ("x", "y", "value"), 4: ("x", "y", "heading_deg", "value")}
 
 
 # ---------------------------------------------------------------------------- readings
@@ -36,7 +39,7 @@ def _readonly(a: NDArray[Any]) -> NDArray[Any]:
 
 @dataclass(frozen=True, eq=False)
 class Survey:
-    """Scattered scalar-magnetometer readings.
+    """Scattered scalar-magnetometer readings, optionally along paths (a robot log).
 
     Parameters
     ----------
@@ -50,12 +53,21 @@ class Survey:
         ``None`` (or all ``NaN``) means the survey has no headings.
     source : str, optional
         Where the readings came from (a file path), kept as provenance.
+    line : array_like of int, shape (N,), optional
+        Path (track, run) each reading belongs to. With ``line`` or ``time``
+        the readings are known to lie along paths; cross-validation then
+        holds out whole path segments. Without either, the order of the
+        readings is taken as the order along the log where it looks like one
+        (see :mod:`magopt.maps.survey.paths`).
+    time : array_like, shape (N,), optional
+        Time of each reading, seconds (any origin), finite; orders the
+        readings along the log and splits it where the time jumps.
 
     Raises
     ------
     SurveyError
-        Shapes differ, arrays are not 1-D, or a position or value is not
-        finite (the message names the first bad reading).
+        Shapes differ, arrays are not 1-D, or a position, value, line or time
+        is not finite (the message names the first bad reading).
 
     Examples
     --------
@@ -69,6 +81,8 @@ class Survey:
     value: NDArray[np.float64]
     heading: NDArray[np.float64] | None = None
     source: str = ""
+    line: NDArray[np.int64] | None = None
+    time: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         arrays = {}
@@ -78,6 +92,12 @@ class Survey:
                 raise SurveyError(f"survey {name} must be a 1-D array, got shape {a.shape}")
             arrays[name] = a
         n = arrays["x"].size
+        for name in ("line", "time"):
+            if getattr(self, name) is not None:
+                a = np.asarray(getattr(self, name), dtype=float)
+                if a.ndim != 1:
+                    raise SurveyError(f"survey {name} must be a 1-D array, got shape {a.shape}")
+                arrays[name] = a
         for name, a in arrays.items():
             if a.size != n:
                 raise SurveyError(f"survey arrays differ in length: x has {n} readings, {name} has {a.size}")
@@ -85,6 +105,11 @@ class Survey:
             if np.any(bad):
                 k = int(np.flatnonzero(bad)[0])
                 raise SurveyError(f"survey {name} is not finite at reading {k} ({a[k]!r}); every reading needs one")
+            if name == "line":
+                if np.any(a != np.round(a)):
+                    k = int(np.flatnonzero(a != np.round(a))[0])
+                    raise SurveyError(f"survey line must hold integer path ids; reading {k} has {a[k]!r}")
+                a = a.astype(np.int64)
             object.__setattr__(self, name, _readonly(a))
         if self.heading is not None:
             h = np.asarray(self.heading, dtype=float)
@@ -125,7 +150,7 @@ class Survey:
         return ((float(self.x.min()), float(self.x.max())), (float(self.y.min()), float(self.y.max())))
 
     def subset(self, keep: ArrayLike) -> Survey:
-        """Return the readings selected by a boolean mask or index array.
+        """Return the readings selected by a boolean mask or index array (in their order).
 
         Parameters
         ----------
@@ -135,21 +160,27 @@ class Survey:
         Returns
         -------
         Survey
-            A new survey (same ``source``).
+            A new survey (same ``source``; ``line`` and ``time`` kept).
         """
         k = np.asarray(keep)
         h = None if self.heading is None else self.heading[k]
-        return Survey(self.x[k], self.y[k], self.value[k], heading=h, source=self.source)
+        line = None if self.line is None else self.line[k]
+        t = None if self.time is None else self.time[k]
+        return Survey(self.x[k], self.y[k], self.value[k], heading=h, source=self.source, line=line, time=t)
 
     @classmethod
     def read_csv(cls, path: str | Path) -> Survey:
-        """Read a survey CSV file.
+        """Read a survey CSV file (pandas' C parser; errors name the line).
 
-        The header is ``x,y,value`` or ``x,y,heading_deg,value`` (any column
-        order; names are case-insensitive). ``heading_deg`` is in degrees in
-        the vehicle's ``theta`` convention (counter-clockwise from east); an
-        empty ``heading_deg`` field marks a reading without heading. Blank
-        lines and lines starting with ``#`` are skipped.
+        The header is ``x,y,value`` or ``x,y,heading_deg,value``, optionally
+        with ``line`` (or ``track``: integer path id) and ``time`` (seconds)
+        columns, in any order; names are case-insensitive. A file without a
+        header (its first row is numbers) is ``x,y,value`` (3 columns) or
+        ``x,y,heading_deg,value`` (4 columns). ``heading_deg`` is in degrees
+        in the vehicle's ``theta`` convention (counter-clockwise from east);
+        an empty ``heading_deg`` field marks a reading without heading. Blank
+        lines and lines starting with ``#`` are skipped. The readings keep
+        their order (the order along the log).
 
         Parameters
         ----------
@@ -174,8 +205,11 @@ class Survey:
         if p.is_dir():
             raise SurveyError(f"survey file {p} is a directory")
         try:
+            fast = _read_csv_fast(p)
+            if fast is not None:
+                return cls._from_columns(fast, str(p))
             with p.open(newline="", encoding="utf-8-sig") as fh:
-                return cls._parse_csv(csv.reader(fh), str(p))
+                return cls._from_columns(_parse_csv(csv.reader(fh), str(p)), str(p))
         except UnicodeDecodeError as exc:
             raise SurveyError(f"survey file {p} is not UTF-8 text ({exc.reason})") from exc
         except csv.Error as exc:
@@ -184,53 +218,13 @@ class Survey:
             raise SurveyError(f"cannot read survey file {p}: {exc}") from exc
 
     @classmethod
-    def _parse_csv(cls, reader: Any, name: str) -> Survey:
-        header: list[str] | None = None
-        cols: dict[str, int] = {}
-        rows: list[tuple[float, float, float, float]] = []
-        for row in reader:
-            lineno = reader.line_num
-            if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
-                continue
-            if header is None:
-                header = [c.strip().lower() for c in row]
-                cols = _parse_header(header, name, lineno)
-                continue
-            if [c.strip().lower() for c in row] == header:
-                raise SurveyError(f"{name} line {lineno}: the header is repeated (concatenated files?)")
-            if len(row) != len(header):
-                raise SurveyError(
-                    f"{name} line {lineno}: expected {len(header)} fields ({','.join(header)}), got {len(row)}"
-                )
-            vals = []
-            for col in _CSV_COLUMNS:
-                if col not in cols:
-                    vals.append(math.nan)
-                    continue
-                text = row[cols[col]].strip()
-                if not text:
-                    if col == "heading_deg":
-                        vals.append(math.nan)
-                        continue
-                    raise SurveyError(f"{name} line {lineno}: field {col!r} is empty")
-                try:
-                    v = float(text)
-                except ValueError:
-                    raise SurveyError(f"{name} line {lineno}: field {col!r} = {text!r} is not a number") from None
-                if not math.isfinite(v):
-                    raise SurveyError(f"{name} line {lineno}: field {col!r} = {text!r} is not finite")
-                vals.append(v)
-            rows.append((vals[0], vals[1], vals[2], vals[3]))
-        if header is None:
-            raise SurveyError(f"{name} is empty; expected a header x,y,value or x,y,heading_deg,value")
-        if not rows:
-            raise SurveyError(f"{name} has a header but no readings")
-        arr = np.asarray(rows, dtype=float)
-        heading = np.deg2rad(arr[:, 2]) if "heading_deg" in cols else None
-        return cls(arr[:, 0], arr[:, 1], arr[:, 3], heading=heading, source=name)
+    def _from_columns(cls, cols: dict[str, NDArray[np.float64]], name: str) -> Survey:
+        heading = np.deg2rad(cols["heading_deg"]) if "heading_deg" in cols else None
+        line, t = cols.get("line"), cols.get("time")  # line: float ids, checked to be integers by Survey
+        return cls(cols["x"], cols["y"], cols["value"], heading=heading, source=name, line=line, time=t)  # type: ignore[arg-type]
 
     def write_csv(self, path: str | Path) -> Path:
-        """Write the survey as CSV (``x,y,heading_deg,value``, or ``x,y,value`` without headings).
+        """Write the survey as CSV (``x,y[,heading_deg],value[,line][,time]``), in reading order.
 
         Parameters
         ----------
@@ -245,18 +239,140 @@ class Survey:
         p = Path(path)
         if not p.parent.exists():
             raise SurveyError(f"cannot write {p}: folder {p.parent} does not exist")
-        with p.open("w", newline="") as fh:
+        header = ["x", "y"]
+        cols: list[list[str]] = [[repr(v) for v in self.x.tolist()], [repr(v) for v in self.y.tolist()]]
+        if self.heading is not None:
+            header.append("heading_deg")
+            cols.append(["" if math.isnan(h) else repr(h) for h in np.rad2deg(self.heading).tolist()])
+        header.append("value")
+        cols.append([repr(v) for v in self.value.tolist()])
+        if self.line is not None:
+            header.append("line")
+            cols.append([str(v) for v in self.line.tolist()])
+        if self.time is not None:
+            header.append("time")
+            cols.append([repr(v) for v in self.time.tolist()])
+        with atomic_open(p, "w", newline="") as fh:  # issue 13: the old file is kept if the write fails
             w = csv.writer(fh)
-            if self.heading is None:
-                w.writerow(["x", "y", "value"])
-                for xi, yi, vi in zip(self.x.tolist(), self.y.tolist(), self.value.tolist(), strict=True):
-                    w.writerow([repr(xi), repr(yi), repr(vi)])
-            else:
-                w.writerow(["x", "y", "heading_deg", "value"])
-                hd = np.rad2deg(self.heading).tolist()
-                for xi, yi, hi, vi in zip(self.x.tolist(), self.y.tolist(), hd, self.value.tolist(), strict=True):
-                    w.writerow([repr(xi), repr(yi), "" if math.isnan(hi) else repr(hi), repr(vi)])
+            w.writerow(header)
+            w.writerows(zip(*cols, strict=True))
         return p
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _first_row(p: Path) -> tuple[list[str], int] | None:
+    """Return the first non-blank, non-comment row of a CSV and its line number (None for an empty file)."""
+    with p.open(newline="", encoding="utf-8-sig") as fh:
+        reader = csv.reader(fh)
+        for row in reader:
+            if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
+                continue
+            return row, reader.line_num
+    return None
+
+
+def _columns_of(first: list[str], name: str, lineno: int) -> tuple[list[str], bool]:
+    """Column names of a CSV from its first row, and whether that row is a header."""
+    cells = [c.strip() for c in first]
+    if all(_is_number(c) for c in cells if c) and any(cells):
+        if len(cells) not in _HEADERLESS:
+            raise SurveyError(
+                f"{name} line {lineno}: a file without a header must have 3 columns (x,y,value) or 4 "
+                f"(x,y,heading_deg,value), got {len(cells)}; add a header line"
+            )
+        return list(_HEADERLESS[len(cells)]), False
+    header = [_ALIASES.get(c.lower(), c.lower()) for c in cells]
+    _parse_header(header, name, lineno)
+    return header, True
+
+
+def _read_csv_fast(p: Path) -> dict[str, NDArray[np.float64]] | None:
+    """Parse with pandas (C engine); ``None`` when the file needs the line-by-line parser.
+
+    The line-by-line parser (:func:`_parse_csv`) accepts the same files and
+    names the line of any problem; it runs only when pandas fails or the
+    result has a missing or non-finite field, so messages are the same.
+    """
+    import pandas as pd
+
+    first = _first_row(p)
+    if first is None:
+        return None
+    header, has_header = _columns_of(first[0], str(p), first[1])
+    try:
+        df = pd.read_csv(
+            p,
+            header=0 if has_header else None,
+            names=header,
+            comment="#",
+            skip_blank_lines=True,
+            dtype=np.float64,
+            encoding="utf-8-sig",
+            skipinitialspace=True,
+            engine="c",
+        )
+    except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError):
+        return None
+    if df.shape[0] == 0 or df.shape[1] != len(header):
+        return None
+    out = {c: df[c].to_numpy(dtype=np.float64, copy=True) for c in header}
+    for c, a in out.items():
+        if c != "heading_deg" and not np.all(np.isfinite(a)):
+            return None
+        if c == "heading_deg" and np.any(np.isinf(a)):
+            return None
+    return out
+
+
+def _parse_csv(reader: Any, name: str) -> dict[str, NDArray[np.float64]]:
+    """Line-by-line parser: the reference behaviour and the line-numbered error messages."""
+    header: list[str] | None = None
+    raw_header: list[str] | None = None
+    rows: list[list[float]] = []
+    for row in reader:
+        lineno = reader.line_num
+        if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
+            continue
+        if header is None:
+            header, has_header = _columns_of(row, name, lineno)
+            if has_header:
+                raw_header = [c.strip().lower() for c in row]
+                continue
+        if [c.strip().lower() for c in row] == raw_header:
+            raise SurveyError(f"{name} line {lineno}: the header is repeated (concatenated files?)")
+        if len(row) != len(header):
+            raise SurveyError(
+                f"{name} line {lineno}: expected {len(header)} fields ({','.join(header)}), got {len(row)}"
+            )
+        vals = []
+        for col, cell in zip(header, row, strict=True):
+            text = cell.strip()
+            if not text:
+                if col == "heading_deg":
+                    vals.append(math.nan)
+                    continue
+                raise SurveyError(f"{name} line {lineno}: field {col!r} is empty")
+            try:
+                v = float(text)
+            except ValueError:
+                raise SurveyError(f"{name} line {lineno}: field {col!r} = {text!r} is not a number") from None
+            if not math.isfinite(v):
+                raise SurveyError(f"{name} line {lineno}: field {col!r} = {text!r} is not finite")
+            vals.append(v)
+        rows.append(vals)
+    if header is None:
+        raise SurveyError(f"{name} is empty; expected a header x,y,value or x,y,heading_deg,value")
+    if not rows:
+        raise SurveyError(f"{name} has a header but no readings")
+    arr = np.asarray(rows, dtype=float)
+    return {c: arr[:, i] for i, c in enumerate(header)}
 
 
 def _parse_header(header: list[str], name: str, lineno: int) -> dict[str, int]:
@@ -270,7 +386,7 @@ def _parse_header(header: list[str], name: str, lineno: int) -> dict[str, int]:
         hint = " (headings go in column 'heading_deg', in degrees)" if {"heading", "theta"} & set(unknown) else ""
         raise SurveyError(
             f"{name} line {lineno}: unknown column(s) {unknown}{hint}; "
-            "expected the header x,y,value or x,y,heading_deg,value"
+            "expected the header x,y,value or x,y,heading_deg,value (optionally with line and time)"
         )
     missing = [c for c in ("x", "y", "value") if c not in seen]
     if missing:
@@ -287,7 +403,7 @@ class SyntheticSurvey(Survey):
 
     Parameters
     ----------
-    x, y, value, heading, source
+    x, y, value, heading, source, line, time
         As for :class:`Survey`.
     disturbed : array_like of bool, shape (N,), optional
         Readings that received a large disturbance (the outliers).

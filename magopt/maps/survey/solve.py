@@ -19,7 +19,9 @@ from magopt.maps.survey.readings import Survey
 
 __all__ = [
     "HUBER_K",
+    "LOCAL_K",
     "MAD_TO_SIGMA",
+    "PILOT_ITERS",
     "PILOT_READINGS",
     "PROBE_STRIDE",
     "SIGMA_FLOOR",
@@ -32,6 +34,8 @@ PROBE_STRIDE = 5  # node colouring stride of the standard-error probes
 TRACE_PROBES = 16
 SIGMA_FLOOR = 1e-4  # working noise scale >= this fraction of the readings' spread
 PILOT_READINGS = 20_000  # the pilot noise-scale fit runs on a window of about this many readings
+PILOT_ITERS = 8  # reweighting steps of the robust pilot
+LOCAL_K = 8  # neighbours of a reading's local reference
 _SOLVERS = ("OSQP", "CLARABEL", "SCS")
 
 
@@ -51,30 +55,127 @@ def _hat_trace(lu: _Factor, gram: sp.spmatrix, nz: int, gen: np.random.Generator
     return float(np.mean(np.sum(u * y, axis=0)))
 
 
-def _pilot_sigma(
-    prob: _Problem, v: NDArray[np.float64], weights: Sequence[float], robust: bool, gen: np.random.Generator
-) -> float:
-    """Robust noise scale from a least-squares fit by a sparse direct solve (nT, like ``v``).
+def local_reference(
+    px: NDArray[np.float64], py: NDArray[np.float64], v: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """Robust local reference and spread of every reading and a robust starting noise scale, from neighbours only.
 
-    With ``robust``, one iteratively-reweighted step towards the Huber fit
-    follows (weights ``min(1, 1.345 s / |r|)``), so that gross outliers, which
-    least squares smears over their neighbours, do not inflate the scale.
+    The reference of reading ``i`` is the median of the values of its
+    :data:`LOCAL_K` nearest other readings; the scale is ``1.4826 MAD / sqrt(2)``
+    of the differences between each reading and its nearest neighbour. Both
+    are medians, so any number of gross outliers below half the readings
+    leaves them bounded (no least-squares fit is involved).
+
+    Parameters
+    ----------
+    px, py : ndarray, shape (N,)
+        Positions, metres.
+    v : ndarray, shape (N,)
+        Values, nT.
+
+    Returns
+    -------
+    ref : ndarray, shape (N,)
+        Local reference values, nT.
+    spread : ndarray, shape (N,)
+        Median absolute difference of the neighbours from ``ref``, nT (the
+        local variation of the field and noise).
+    scale : float
+        Starting noise scale, nT (an upper estimate: field changes between
+        neighbours add to it).
+    """
+    from scipy.spatial import cKDTree
+
+    n = v.size
+    k = min(LOCAL_K + 1, n)
+    _, idx = cKDTree(np.column_stack([px, py])).query(np.column_stack([px, py]), k=k)
+    nb = v[idx[:, 1:]]
+    ref = np.median(nb, axis=1)
+    spread = np.median(np.abs(nb - ref[:, None]), axis=1)
+    d = v - v[idx[:, 1]]
+    scale = MAD_TO_SIGMA * float(np.median(np.abs(d - np.median(d)))) / math.sqrt(2.0)
+    return np.asarray(ref, dtype=float), np.asarray(spread, dtype=float), scale
+
+
+def irls(
+    prob: _Problem,
+    a: sp.csr_matrix,
+    v: NDArray[np.float64],
+    lmat: sp.csr_matrix,
+    threshold: float | None,
+    r0: NDArray[np.float64],
+    iters: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Huber fit by iteratively reweighted least squares (sparse direct solves), from starting residuals ``r0``.
+
+    Minimises ``sum rho(A z - v) + ||L z||^2`` with the Huber loss of
+    threshold ``threshold`` (in the units of ``v``; ``None`` for least
+    squares, one solve). Each step solves the weighted normal equations with
+    weights ``min(1, threshold / |r|)``; the Huber objective is convex, so the
+    steps decrease it towards its minimum (Huber 1981, sec. 7.8). A gross
+    outlier enters with weight ``threshold / |r|``, so its pull is capped at
+    the threshold however large it is.
+
+    Returns
+    -------
+    z : ndarray, shape (F*K,)
+        Node values.
+    w : ndarray, shape (N,)
+        The final weights.
+    """
+    ltl = (lmat.T @ lmat).tocsr()
+    r = r0
+    z = np.zeros(a.shape[1])
+    w = np.ones(v.size)
+    for _ in range(1 if threshold is None else iters):
+        if threshold is not None:
+            w = np.minimum(1.0, threshold / np.maximum(np.abs(r), 1e-300))
+        gram = (a.T @ sp.diags(w) @ a).tocsr()
+        z = prob.factor(gram + ltl).solve(np.asarray(a.T @ (w * v)).ravel())
+        r = v - a @ z
+    return z, w
+
+
+def _pilot_sigma(
+    prob: _Problem,
+    v: NDArray[np.float64],
+    weights: Sequence[float],
+    robust: bool,
+    ref: NDArray[np.float64],
+    scale0: float,
+    floor: float,
+    gen: np.random.Generator,
+) -> tuple[float, NDArray[np.float64]]:
+    """Robust noise scale from a robust pilot fit (nT, like ``v``), never from least squares.
+
+    The pilot is the Huber fit by :func:`irls` started from the residuals
+    against the local reference (:func:`local_reference`), its threshold
+    ``1.345 s`` re-estimated from the MAD of the residuals at every step;
+    the scale is ``1.4826 MAD / sqrt(1 - p/N)`` of its final residuals. With
+    ``robust=False`` (a least-squares fit was asked for) one least-squares
+    solve gives the residuals instead.
+
+    Returns
+    -------
+    sigma : float
+        The noise scale, nT.
+    pred : ndarray, shape (N,)
+        The pilot's model of the readings, nT.
     """
     n = v.size
     lmat = prob.penalty_matrix(weights, n)
-    ltl = lmat.T @ lmat
+    sigma = max(scale0, floor)
+    r = v - ref
+    z = np.zeros(prob.a.shape[1])
     w = np.ones(n)
-    sigma = 0.0
-    for _ in range(2 if robust else 1):
-        gram = (prob.a.T @ sp.diags(w) @ prob.a).tocsr()
-        lu = prob.factor(gram + ltl)
-        z = lu.solve(np.asarray(prob.a.T @ (w * v)).ravel())
+    for _ in range(PILOT_ITERS if robust else 1):
+        z, w = irls(prob, prob.a, v, lmat, HUBER_K * sigma if robust else None, r, 1)
         r = v - prob.a @ z
-        sigma = _robust_sigma(r, _hat_trace(lu, gram, prob.a.shape[1], gen))
-        if not sigma > 0:
-            break
-        w = np.minimum(1.0, HUBER_K * sigma / np.maximum(np.abs(r), 1e-300))
-    return sigma
+        sigma = max(_robust_sigma(r, 0.0), floor)
+    gram = (prob.a.T @ sp.diags(w) @ prob.a).tocsr()
+    lu = prob.factor(gram + lmat.T @ lmat)
+    sigma = max(_robust_sigma(r, _hat_trace(lu, gram, prob.a.shape[1], gen)), floor)
+    return sigma, np.asarray(prob.a @ z, dtype=float)
 
 
 def _pilot_window(grid: _Grid, s: Survey) -> tuple[_Grid, NDArray[np.bool_]]:
@@ -126,7 +227,10 @@ def _cvx_fit(
     solver: str,
 ) -> tuple[NDArray[np.float64], str]:
     """Solve ``min sum rho(A z - v) + ||L z||^2`` with cvxpy (noise-scaled units)."""
-    import cvxpy as cp
+    try:  # 14A: cvxpy is the optional extra `survey`
+        import cvxpy as cp
+    except ImportError as exc:
+        raise ImportError("building maps from surveys needs cvxpy: pip install 'magopt[survey]'") from exc
 
     z = cp.Variable(a.shape[1])
     r = a @ z - v

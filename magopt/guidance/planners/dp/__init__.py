@@ -35,14 +35,14 @@ the particle belief by weight (with this planner's ``rng``); feasibility is
 judged on the path from the mean, the samples' positions are clamped to the
 grid for evaluation.
 
-Hybrid rule (the paper's "switch it off when not worth it"): the summed
-information term rewards *being* in informative places, so at longer horizons
-the vehicle can find it worth circling there. Measured on ``lab`` (paper
-settings, 30 paired seeds, ``W_obs = 1.5`` vs 0): the trace reduction grows
-with the horizon, 14 % (H=3), 25 % (H=5), 38 % (H=8), but at H=8 only 20 %
-of runs reached the goal; with ``hybrid_cov_trace=0.01`` (m^2, half the
-paper's P0 trace) the reductions were 14 / 24 / 35 % with every run reaching
-the goal.
+Hybrid rule (the paper's "switch it off when not worth it"): with
+``hybrid_cov_trace`` the information term is off while the belief is tight,
+with ``hybrid_gain`` when it buys too little. It is no longer needed for
+long horizons to arrive: with the old goal term (``goal_term="progress"``)
+the summed information term rewarded *being* in informative places and at
+H = 8 on ``lab`` only 17-20 % of runs reached the goal; the default
+``goal_term="cost_to_go"`` prices the rest of the way (see
+:mod:`magopt.guidance.numpy_cost`) and reaches it in every run measured.
 
 Infeasible sequences (a predicted position outside
 :meth:`~magopt.guidance.problem.GuidanceProblem.inside`) are discarded; if none is

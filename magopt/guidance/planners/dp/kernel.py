@@ -29,11 +29,16 @@ def search(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
     fb, gb, lookup,
     starts, weights, actions, speed, dt, horizon,
     goal, normalize, ell, tiny,
-    mid, eps, delta2, smooth, order, center, scale, w_goal, w_obs,
+    mid, eps, delta2, smooth, order, center, scale, gw, iw, w_obs, gsuf, goal_uniform,
     pruned, rem_info, squash, local_lb,
     fisher, sig2inv, pinv, hfac, g2max,
 ):
-    """Depth-first exact search; returns (best_idx, best_cost, best_goal, best_obs, nodes, leaves)."""
+    """Depth-first exact search; returns (best_idx, best_cost, best_goal, best_obs, nodes, leaves).
+
+    ``gw[k]``, ``iw[k]`` weigh the goal and information terms of stage ``k + 1``
+    (:meth:`GuidanceProblem.stage_weights`); ``gsuf[k]`` is ``sum(gw[k:])``, and
+    with ``goal_uniform`` every stage after the first has the weight ``gw[H - 1]``.
+    """
     n_t = starts.shape[0]
     n_a = actions.shape[0]
     H = horizon
@@ -156,8 +161,13 @@ def search(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
                         if squash:
                             zz = math.tanh(zz)
                         osum += weights[t] * zz
-                csg[k, a] = w_goal * gsum
-                cso[k, a] = w_obs * osum if use_obs else 0.0
+                csg[k, a] = gw[k] * gsum
+                if not use_obs:
+                    cso[k, a] = 0.0
+                elif fisher:
+                    cso[k, a] = w_obs * osum
+                else:
+                    cso[k, a] = iw[k] * osum
                 cs[k, a] = csg[k, a] + cso[k, a]
             if k + 1 == H:
                 # leaf level: no need to order, just take the best child
@@ -219,7 +229,10 @@ def search(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
                     for i in range(1, r + 1):
                         dm = max(dcur - i * ell, 0.0)
                         lb += weights[t] * dm * dm
-            lb = w_goal * lb
+            if goal_uniform or not normalize:
+                lb = gw[H - 1] * lb
+            else:
+                lb = -gsuf[k + 1]
             if use_obs and not fisher:
                 # stage j > k + 1 lies within (j - k - 1) steps of the child's (shared) position:
                 # local_lb[R, cell] sums the bounds of the next R stages around that cell

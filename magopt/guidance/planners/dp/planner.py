@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from magopt import _validate
-from magopt.errors import InvalidInputError
+from magopt.errors import InvalidInputError, WorkBudgetError
 from magopt.estimation.belief import Belief, ParticleBelief, as_belief
 from magopt.guidance import metrics
 from magopt.guidance.normalization import distance_smoothing
@@ -22,7 +22,7 @@ from magopt.guidance.planners.dp.kernel import search as _search
 from magopt.guidance.problem import GuidanceProblem
 from magopt.rng import RngLike, as_generator
 
-__all__ = ["BELIEF_MODES", "SEARCHES", "DPPlanner"]
+__all__ = ["BELIEF_MODES", "DEFAULT_MAX_LEAVES", "SEARCHES", "DPPlanner"]
 
 #: Allowed ``search`` values.
 SEARCHES: tuple[str, ...] = ("auto", "full", "pruned")
@@ -30,6 +30,12 @@ SEARCHES: tuple[str, ...] = ("auto", "full", "pruned")
 BELIEF_MODES: tuple[str, ...] = ("mean", "expected")
 
 _AUTO_FULL_LEAVES = 5**6
+# --- issue 13: work budget
+#: Default work budget of a plan: sequences (leaves x tracks) a search may have to evaluate in the worst case.
+#: 5^10: measured 3.3 s for an exhaustive and 0.6 s for a pruned search at H = 10 on 5 yaw rates (lab map,
+#: 2 cores at load average 15, i.e. about 7x oversubscribed).
+DEFAULT_MAX_LEAVES = 5**10
+# --- end issue 13
 
 
 
@@ -65,6 +71,11 @@ class DPPlanner(Planner):
         simulator passes it to :meth:`Magnetometer.due` for the adaptive rate.
     rng : numpy.random.Generator or int or None
         Source of the belief samples (``"expected"`` only); see :meth:`reseed`.
+    max_leaves : float
+        Work budget of one plan: the worst-case number of yaw-rate sequences
+        (``|A|^H`` times the belief tracks, twice with ``hybrid_gain``). Beyond it the
+        constructor raises :class:`~magopt.errors.WorkBudgetError` with the estimate
+        and the options, before any search (default ``5**10``).
 
     Notes
     -----
@@ -86,6 +97,7 @@ class DPPlanner(Planner):
         hybrid_gain: float | None = None,
         high_info_level: float = -0.5,
         rng: RngLike = None,
+        max_leaves: float = DEFAULT_MAX_LEAVES,
     ) -> None:
         if not isinstance(problem, GuidanceProblem):
             raise InvalidInputError(f"problem must be a GuidanceProblem, got {type(problem).__name__}")
@@ -107,6 +119,8 @@ class DPPlanner(Planner):
         self.hybrid_gain = _validate.nonneg("hybrid_gain", hybrid_gain, allow_none=True)
         self.high_info_level = _validate.finite("high_info_level", high_info_level)
         self._rng = as_generator(rng)
+        self.max_leaves = _validate.positive("max_leaves", max_leaves)  # issue 13: refuse before searching
+        self._check_budget()
         self._cell_lb: NDArray[np.float64] | None = None
         self._cell_g2: NDArray[np.float64] | None = None
         self._static: tuple[Any, ...] | None = None
@@ -122,6 +136,30 @@ class DPPlanner(Planner):
         if self.search == "auto":
             return "full" if self.actions.size ** self.problem.horizon <= _AUTO_FULL_LEAVES else "pruned"
         return self.search
+
+    # --- issue 13: work budget
+    @property
+    def work_estimate(self) -> float:
+        """Worst-case sequences one plan evaluates: ``|A|^H`` times the tracks (``1 + samples`` for ``"expected"``)."""
+        tracks = 1 if self.belief_mode == "mean" else 1 + self.samples
+        return float(self.actions.size) ** self.problem.horizon * tracks * (2 if self.hybrid_gain is not None else 1)
+
+    def _check_budget(self) -> None:
+        work = self.work_estimate
+        if work <= self.max_leaves:
+            return
+        n_a, H = self.actions.size, self.problem.horizon
+        per_sequence = work / float(n_a) ** H  # belief tracks (x2 with the hybrid gain test)
+        h_max = H if n_a == 1 else max(1, math.floor(math.log(self.max_leaves / per_sequence) / math.log(n_a)))
+        raise WorkBudgetError(
+            f"DPPlanner: horizon {H} with {n_a} yaw rates is {n_a}^{H} = {float(n_a) ** H:.3g} sequences"
+            f"{'' if work == float(n_a) ** H else f' ({work:.3g} with tracks)'} per plan in the worst case, over "
+            f"the work budget max_leaves={self.max_leaves:.3g} (search={self.search!r}: the pruned search is exact "
+            "and cannot promise fewer); options: a horizon <= "
+            f"{h_max}, the NLP planner (planner 'nlp', grows gently with the horizon), fewer yaw rates, or a larger "
+            "max_leaves"
+        )
+    # --- end issue 13
 
     def reseed(self, rng: RngLike) -> None:
         """Replace the generator of the belief samples.
@@ -230,6 +268,9 @@ class DPPlanner(Planner):
         local = self._local_lb() if use_local else self._no_local
         g2max = self._g2max(starts) if (pruned and prob.w_obs > 0 and fisher) else 0.0
         delta2, smooth = metrics.metric_constants(float(nz.eps))
+        gw, iw = prob.stage_weights()
+        gsuf = np.ascontiguousarray(np.concatenate([np.cumsum(gw[::-1])[::-1], [0.0]]))
+        hfac = float(np.sum(iw)) / max(float(prob.w_obs), 1e-300) if prob.normalize else 1.0
         res = _search(  # type: ignore[call-arg]
             *self._static,
             np.ascontiguousarray(starts, dtype=float), np.ascontiguousarray(w, dtype=float),
@@ -237,10 +278,11 @@ class DPPlanner(Planner):
             np.ascontiguousarray(goal, dtype=float), bool(prob.normalize), float(nz.step_length),
             float(distance_smoothing(nz.step_length)),
             mid, float(nz.eps), delta2, smooth,
-            int(prob.lie_order), float(nz.info_center), float(nz.info_scale), float(prob.w_goal), float(prob.w_obs),
+            int(prob.lie_order), float(nz.info_center), float(nz.info_scale), gw, iw, float(prob.w_obs), gsuf,
+            bool(np.all(gw[1:] == gw[-1])),
             bool(pruned), rem, bool(prob.squashed), local,
             bool(fisher), 1.0 / float(prob.sigma) ** 2, 1.0 / float(nz.prior_std) ** 2,
-            float(prob.horizon if prob.normalize else 1.0), float(g2max),
+            hfac, float(g2max),
         )
         idx, best, bg, bo, nodes, leaves = res
         return np.asarray(idx), float(best), float(bg), float(bo), int(nodes), int(leaves)
@@ -299,17 +341,17 @@ class DPPlanner(Planner):
         idx, best, bg, bo, nodes, leaves = self._solve(solve_prob, starts, w, g)
         if info_active and self.hybrid_gain is not None and math.isfinite(best):
             gp = self._goal_problem()
-            gidx, gbest, gbg, _, gn, gl = self._solve(gp, starts, w, g)
+            gidx, gbest, _, _, gn, gl = self._solve(gp, starts, w, g)
             nodes += gn
             leaves += gl
             if math.isfinite(gbest):
                 # information term (normalised sum) of the goal plan under the full problem
                 om_goal = self.actions[gidx]
-                go = self._weighted_obs(prob, starts, w, om_goal, g)
+                gg, go = self._weighted_terms(prob, starts, w, om_goal, g)
                 gain = (go - bo) / max(prob.w_obs, 1e-300)
                 if gain < self.hybrid_gain:
                     info_active = False
-                    idx, best, bg, bo = gidx, gbg + go, gbg, go
+                    idx, best, bg, bo = gidx, gg + go, gg, go
         veh = prob.vehicle
         if math.isfinite(best):
             omega = self.actions[idx]
@@ -344,17 +386,19 @@ class DPPlanner(Planner):
             high_information=bool(level <= self.high_info_level),
         )
 
-    def _weighted_obs(
+    def _weighted_terms(
         self, prob: GuidanceProblem, starts: NDArray[np.float64], w: NDArray[np.float64], om: NDArray[np.float64],
         goal: NDArray[np.float64],
-    ) -> float:
-        total = 0.0
+    ) -> tuple[float, float]:
+        """Weighted goal and information terms of one sequence under ``prob``, averaged over the tracks."""
+        tg = to = 0.0
         for t in range(starts.shape[0]):
             if w[t] <= 0:
                 continue
             _, terms = prob.path_cost(prob.vehicle.rollout(starts[t], om)[None], goal, check_feasible=False)
-            total += w[t] * float(terms["obs"][0])
-        return total
+            tg += w[t] * float(terms["goal"][0])
+            to += w[t] * float(terms["obs"][0])
+        return tg, to
 
     def __repr__(self) -> str:
         return (

@@ -1,43 +1,53 @@
 r"""Expected-entropy-reduction (EER) guidance, after Burgard et al. (1997) and the paper's section on EER.
 
-At each call the planner scores a small set of yaw rates ``actions_deg`` by
+The planner is a transcription of :class:`~magopt.guidance.problem.GuidanceProblem`,
+like DP and the NLP: over the problem's ``horizon`` it scores yaw-rate sequences by
 
 .. math::
 
-    J(a) = W_{obs}\,(1/2)^{EER(bel, a)} + W_{goal}\,G(a),\qquad
-    EER(bel, a) = H(bel) - E_z\big[H(bel_{a,z})\big],
+    J = \mathrm{goal\_cost}(x_0 \ldots x_H) + W_{obs} \sum_l I_l,\qquad
+    EER_l = H(bel_l^-) - E_z\big[H(bel_l^+)\big],
 
-where ``bel_{a,z}`` is the belief after the motion of action ``a`` and the
-reading ``z`` it would see, ``H`` is the histogram entropy of the position
-(nats, :mod:`magopt.estimation.belief` conventions) and ``G`` the goal term.
+where ``goal_cost`` is the problem's own goal term of the sequence rolled out
+from the belief mean (:meth:`~magopt.guidance.problem.GuidanceProblem.goal_cost`,
+exactly what DP and the NLP minimise), ``bel_l^-`` the belief moved along arc
+``l`` before its reading, ``bel_l^+`` after the reading ``z`` it would see,
+``H`` the histogram entropy of the position (nats,
+:mod:`magopt.estimation.belief` conventions) and ``I_l`` the information term
+of the arc (below).
 
-Sign convention. ``EER`` is the expected entropy *reduction*: positive when
-the reading is expected to remove uncertainty (about 0 over flat ground), so
-``(1/2)^EER`` falls below one and minimising ``J`` favours informative
-actions. The paper writes ``EER = E_z[H(bel_{k+1})] - H(bel_k)`` and
+Sign convention. ``EER`` is the expected entropy *reduction* brought by the
+reading: positive when it is expected to remove uncertainty (0 over flat
+ground). The paper writes ``EER = E_z[H(bel_{k+1})] - H(bel_k)`` and
 minimises ``W_obs (1/2)^EER``; taken literally that prefers the *least*
 informative action, against the paper's own text and figures (the EER path
 "takes a longer path in order to obtain more information"), so the sign
-there is a slip and this module uses the one the method needs. The
-information-free change ``E_z[H] - H`` is ``-EER``.
+there is a slip and this module uses the one the method needs. The motion's
+own spreading of the belief (the same for every action) is not counted:
+``EER`` is the mutual information between the position and the reading.
 
-What an action is: a short arc
-------------------------------
+What an action is: the horizon split into arcs
+----------------------------------------------
+``problem.horizon`` is the look-ahead in steps, as for DP and the NLP. It is
+split into ``depth`` arcs (decision points of the expectimax) of as equal
+lengths as possible (``split_horizon``: 5 steps at depth 2 are arcs of 3 and
+2 steps); ``depth=1`` (default) is one decision over the whole horizon. The
+work grows with ``depth`` (about ``(A * beam * branches)^(depth - 1)`` belief
+nodes), not with the horizon, so a long look-ahead stays tractable.
+
 In eq. (1) the position at ``k + 1`` depends on the heading at ``k``, not on
 the yaw rate at ``k``: a literal one-step look-ahead moves every candidate to
-the *same* next position (and 5 cm barely moves mass between 0.25 m cells),
-so it cannot tell the actions apart. Each action is therefore scored over an
-**arc** of ``arc_steps`` steps, by default about one cell of travel
-(``round(cell / step_length)``, 5 steps of 5 cm on the 0.25 m lab grid; 10
-steps of 50 m on a 500 m airborne grid):
+the *same* next position, so it cannot tell the actions apart (tested). Each
+action is therefore an arc:
 
 * ``arc="turn"`` (default): rotate-then-translate, the yaw rate is applied at
-  the first step and ``0`` at the others, so the arcs fan out at the headings
-  the closed loop could really hold next (``±40 deg/s`` turns by 40 deg);
-* ``arc="hold"``: the yaw rate is held for the whole arc (with the paper's
-  40 deg/s and 1 s steps that is a 200 deg curl over five steps).
+  the first step of the arc and ``0`` at the others, so the arcs fan out at the
+  headings the closed loop could really hold next;
+* ``arc="hold"``: the yaw rate is held for the whole arc.
 
-``arc_steps=1, arc="hold"`` is the paper's literal one-step policy.
+With the paper's 5-step horizon and 5 cm steps an arc is 25 cm, one lab cell
+(the package's default speed is one fifth of a cell per step on any map).
+``horizon=1, arc="hold"`` is the paper's literal one-step policy.
 
 Beliefs
 -------
@@ -79,88 +89,100 @@ is at the Monte-Carlo noise (a few 1e-3 nats, see ``tests/test_eer.py``), and
 halving ``z_step`` changes the result by less than 1e-6 nats. The 6 sigma
 cut drops a relative ``2e-9`` of each likelihood.
 
-The readings of an arc (``readings``, default one per step) are modelled as
-one reading at the arc's end with noise ``sigma / sqrt(readings)``: a 1-D
-quadrature instead of a ``readings``-dimensional one. This is a modelling
-approximation, measured against a Monte-Carlo expectation over the five
-separate readings at the five step positions (particle beliefs of sd 0.12-0.3 m
-on the lab map): within 0.1 nats where the gradient is steady over the arc,
-but up to 0.5 nats low where it turns within one cell (the lab's table, where
-readings at different points carry complementary gradient directions); the
-ordering of the actions was kept in three of four test beliefs.
+The readings of an arc (``max(1, m // reading_every)`` for an arc of ``m``
+steps, default one per step) are modelled as one reading at the arc's end
+with noise ``sigma / sqrt(readings)``: a 1-D quadrature instead of a
+``readings``-dimensional one. This is a modelling approximation, measured
+against a Monte-Carlo expectation over five separate readings at five step
+positions (particle beliefs of sd 0.12-0.3 m on the lab map): within 0.1
+nats where the gradient is steady over the arc, but up to 0.5 nats low where
+it turns within one cell (the lab's table); the ordering of the actions was
+kept in three of four test beliefs.
 
 The cost and its normalisation
 ------------------------------
-With ``problem.normalize`` (the default) the two terms mean the same on any
-map: ``(1/2)^EER`` is already scale free (an entropy *difference*), and the
-goal term is the **progress** toward the goal in units of the look-ahead's
-path length,
+*Goal term.* The problem's :meth:`~magopt.guidance.problem.GuidanceProblem.goal_cost`
+of the whole yaw-rate sequence (all arcs, ``horizon`` steps) rolled out from
+the belief mean: the same function, on the same states, as DP's and the NLP's,
+so ``W_goal`` (and whatever cost-to-go the problem defines) means the same
+for the three planners; the margin is the problem's
+:meth:`~magopt.guidance.problem.GuidanceProblem.feasible` of that path.
+
+*Information term.* With ``problem.normalize`` (the default), the EER of arc
+``l`` is standardised against what the map offers the present belief, then
+bounded like DP's term:
 
 .. math::
 
-    G = \frac{Dist(\hat x_{end}) - Dist(\hat x_{now})}{D\,L},\qquad L = m\,V\,\Delta t,
+    I_l = w_l \, \mathrm{squash}\Big(\frac{\mathrm{median}_x e(x) - EER_l}{\mathrm{IQR}_x\, e(x)}\Big),
+    \qquad e(x) = \tfrac12 \ln\big(1 + g(x)^T P_l\, g(x) / \sigma_l^2\big),
 
-so ``G`` lies in ``[-1, 1]`` (``-1`` heads straight at the goal) on a 6 m lab
-with 0.25 m cells and on a 100 km survey with 500 m cells alike, and for a
-short or a long mission alike; ``D`` is the depth and ``m`` the arc length in
-steps. ``W_obs / W_goal = r`` then reads: one arc of lost progress is worth
-``1 / (r ln 2)`` nats of expected entropy reduction (for small EER). ``Dist``
-is measured, as in the paper, from the most probable position of the
-*predicted* belief (the heaviest cell after the motion, before the reading).
+``e(x)`` is the EER of a reading at ``x`` for a linear field and a Gaussian
+belief of the predicted covariance ``P_l`` (the belief's, plus the arcs'
+process noise so far), over the lattice of map gradients ``g`` (48 x 48 at
+most, computed once per planner), ``sigma_l`` the arc's reading noise, ``w_l``
+the problem's information stage weights summed over the arc's steps (``m``
+for uniform weights) and ``squash`` the problem's ``tanh`` (DP's,
+:meth:`~magopt.guidance.problem.GuidanceProblem.squash_term`). Negative is
+informative, and the sum over the arcs lies in ``(-H, H)``: the scale of DP's
+``sum_j tanh((m_j - median) / IQR)``. ``Plan.cost`` is therefore comparable
+with DP's and the NLP's (same goal term, information term on the same scale),
+and at ``W_obs = 0`` it *equals* the problem's horizon cost of the plan
+(tested). The IQR is floored at ``1e-3`` nats (a flat map: nothing to
+standardise; quadrature round-off is 1e-6 nats).
 
-``goal_scale="remaining"`` divides the progress by the remaining distance
-instead (``max(Dist(now), D L)``): relative progress. It is scale free too,
-but not free of the mission length: on the 4.5 m lab mission it makes the
-paper's ratios 0.5-2 detour strongly (measured: +0.23 to +0.29 nats of total
-entropy reduction over ``W_obs = 0``, 10-45 % longer paths, all runs reach the
-goal), while on a 290 m mission across the ``field`` map (145 arcs) ratios
-1 and 2 wander after information and miss the goal in 2000 steps. The default
-``"arc"`` keeps the trade-off per arc the same everywhere; with it the lab
-mission needs larger ratios for the same detours (``W_obs = 1.5``: +0.06
-nats, ``W_obs = 4``: +0.26 nats, all runs reaching the goal; numbers from 30
-paired seeds, see ``examples/paper/lab_eer.py``).
+Why standardise (measured). The paper's raw ``(1/2)^EER`` weighted by
+``W_obs`` is not on the goal term's scale and not free of the map: on a 10 m x
+7 m window of a real aeromagnetic grid laid on 0.25 m cells (the 100 x 100
+test map of MagNav.jl, test/test_data/test_data_map.mat), its features span
+several metres and change about 28 nT per cell against 100 nT of noise, so the
+five arcs of one decision differed by 0.01-0.05 nats and ``W_obs (1/2)^EER``
+moved the cost by a few hundredths while the goal term moved it by tenths:
+W_obs = 1.5 vs 0 gave +0.03 nats of entropy reduction (p = 0.40, 6 paired seeds;
++0.011, p = 0.71 over 12 in the issue) although DP cut the covariance trace 24 %
+there. The cause was the information term's scale, not the look-ahead (DP
+looks no further at H = 5) nor the belief's cells. Standardised against the
+map's own spread of reading information, the same 0.01-0.05 nats are a
+measurable share of what the map offers, as DP's metric is a share of its
+lattice IQR; then W_obs = 1.5 gained +0.060 nats (p = 0.013) and 13 % of mean
+trace (p = 4e-5) over 20 paired seeds there, with no constant tuned to that
+map (the statistics are recomputed from each map and belief).
 
 With ``problem.normalize=False`` the cost is the paper's raw
-``W_obs (1/2)^EER + W_goal Dist`` with ``Dist`` in metres (whose balance
-depends on the map's units and scale).
+``goal_cost + W_obs sum_l (1/2)^EER_l`` (the problem's raw goal term: metres
+squared).
 
 Looking further ahead (``depth > 1``)
 -------------------------------------
-Expectimax over ``depth`` arcs: at each node every action is scored as above;
-the ``beam`` best actions (all actions at the root unless ``root_beam`` is
-set) are expanded into ``branches`` readings, the conditional means of equal-
+Expectimax over the ``depth`` arcs: at each node every action is scored; the
+``beam`` best actions (all actions at the root unless ``root_beam`` is set)
+are expanded into ``branches`` readings, the conditional means of equal-
 probability strata of the predicted-reading distribution (a stratified
 quadrature of ``E_z``), and each posterior is searched again. The value is
 
 .. math::
 
-    Q(b, a) = \frac{W_{obs}}{D}(1/2)^{EER(b, a)} + E_z[V(b_{a,z})],\qquad
-    V(b) = \min_a Q(b, a),
+    Q(b, a) = W_{obs} I_l(b, a) + E_z[V(b_{a,z})],\qquad V(b) = \min_a Q(b, a),
 
-with ``W_goal G`` of the predicted belief added at the last arc, so depth 1 is
-exactly the paper's cost and ``W_obs / W_goal`` means the same at any depth.
-The returned plan follows, after the first arc, the most probable reading
-branch.
+with the goal term of the whole sequence added at the last arc, so depth 1 is
+the one-decision cost above and ``W_obs / W_goal`` means the same at any
+depth. The returned plan follows, after the first arc, the most probable
+reading branch.
 
 High information
 ----------------
 ``Plan.high_information`` (read by the simulator's adaptive magnetometer
-rate) is ``True`` when the largest EER of the arcs from the belief (what a
-reading about one cell ahead can reveal there, whatever the goal term
-chooses) is at least
-``ln(1 + high_info_snr) / 2`` nats (default ``high_info_snr = 1``: 0.35
-nats). EER is the mutual information between the position and the reading,
-and for a linear field under a Gaussian belief it equals
-``ln(1 + g^T P g / sigma^2) / 2``: the threshold is the information of a
-reading whose signal (the field's spread over the belief) matches its noise.
-Like the EER itself it does not depend on the map's units, extent or noise
-level (:func:`~magopt.guidance.planners.eer.planner.high_information`).
+rate) is ``True`` when the best feasible first arc's standardised EER
+``(median - EER) / IQR`` is at most ``high_info_level`` (default -0.5): the
+same rule, on the same standardised scale, as DP's and the NLP's
+(``information_level <= -0.5``). It is free of the map's units, extent and
+noise level.
 
 Modules
 -------
 * :mod:`~magopt.guidance.planners.eer.quadrature` — the compiled quadrature, :func:`expected_posterior_entropy`;
 * :mod:`~magopt.guidance.planners.eer.arcs` — :func:`arc_omegas` and the arcs' displacements;
-* :mod:`~magopt.guidance.planners.eer._model` — what one call shares (reading model, goal term, margin);
+* :mod:`~magopt.guidance.planners.eer._model` — what one call shares (arcs per level, reading model, cost terms);
 * :mod:`~magopt.guidance.planners.eer._nodes` — grid and particle belief nodes;
 * :mod:`~magopt.guidance.planners.eer.search` — the depth-``k`` expectimax;
 * :mod:`~magopt.guidance.planners.eer.planner` — :class:`EERPlanner`.
@@ -171,8 +193,8 @@ Examples
 >>> from magopt.guidance.planners.eer import EERPlanner
 >>> prob = mo.GuidanceProblem(mo.maps.builtin("lab"), mo.Unicycle(), goal=(2.0, 2.5))
 >>> plan = EERPlanner(prob).plan(np.array([-2.0, 0.5, 0.0]))
->>> plan.omega.shape, plan.states.shape, plan.status.value
-((5,), (6, 3), 'optimal')
+>>> plan.omega.shape, plan.states.shape, plan.status.value, sorted(plan.terms)
+((5,), (6, 3), 'optimal', ['goal', 'obs'])
 """
 
 from magopt.guidance.planners.eer.arcs import arc_omegas

@@ -1,14 +1,16 @@
-"""The EER planner: choose the arc that minimises ``W_obs (1/2)^EER + W_goal G`` (look-ahead optional).
+"""The EER planner: minimise ``goal_cost + W_obs * sum of standardised EER terms`` over the horizon.
 
 See :mod:`magopt.guidance.planners.eer` for the arcs, beliefs, quadrature,
-cost normalisation, the multi-step search and the high-information rule.
+the cost (the problem's goal term, the standardised information term), the
+multi-step search and the high-information rule.
 
 Examples
 --------
 >>> import numpy as np, magopt as mo
 >>> prob = mo.GuidanceProblem(mo.maps.builtin("lab"), mo.Unicycle(), goal=(2.0, 2.5))
->>> EERPlanner(prob).plan(np.array([-2.0, 0.5, 0.0])).high_information
-False
+>>> plan = EERPlanner(prob).plan(np.array([-2.0, 0.5, 0.0]))
+>>> plan.omega.shape, isinstance(plan.high_information, bool)
+((5,), True)
 """
 
 from __future__ import annotations
@@ -22,46 +24,47 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from magopt import _validate as v
-from magopt.errors import InvalidInputError
+from magopt.errors import InvalidInputError, WorkBudgetError
 from magopt.estimation.belief import Belief, ParticleBelief, as_belief
 from magopt.estimation.grid_belief import GridBelief, as_cell, discrete_gaussian
 from magopt.estimation.vehicle import wrap_angle
 from magopt.guidance.planners.base import Plan, Planner, PlanStatus
-from magopt.guidance.planners.eer._model import Setup
+from magopt.guidance.planners.eer._model import Setup, info_statistics, lattice_gradients, split_horizon
 from magopt.guidance.planners.eer._nodes import GridNode, Node, node_from_belief
 from magopt.guidance.planners.eer.arcs import ARC_KINDS, arc_omegas, make_arcs
-from magopt.guidance.planners.eer.quadrature import quadrature
+from magopt.guidance.planners.eer.quadrature import hist_entropy, quadrature
 from magopt.guidance.planners.eer.search import search
 from magopt.guidance.planners.steering import nearest_to_centre
 from magopt.guidance.problem import GuidanceProblem
 
-__all__ = ["BELIEF_MODES", "GOAL_SCALES", "EERPlanner", "high_information"]
+__all__ = ["BELIEF_MODES", "EERPlanner"]
 
 #: Allowed ``belief`` values of :class:`EERPlanner`.
 BELIEF_MODES: tuple[str, ...] = ("grid", "particles")
-#: Allowed ``goal_scale`` values of :class:`EERPlanner`.
-GOAL_SCALES: tuple[str, ...] = ("arc", "remaining")
 
 
 class EERPlanner(Planner):
-    """Expected-entropy-reduction look-ahead on grid or particle beliefs.
+    """Expected-entropy-reduction look-ahead on grid or particle beliefs, a transcription of the problem.
 
-    See the module notes for the arcs, the quadrature, the cost normalisation
-    and the multi-step search.
+    The look-ahead is ``problem.horizon`` steps, split into ``depth`` arcs
+    (decision points of the expectimax); the cost is the problem's goal term
+    plus ``W_obs`` times the standardised information term, on the scale of
+    DP's and the NLP's cost (see the module notes).
 
     Parameters
     ----------
     problem : GuidanceProblem
-        Map, vehicle, goal, weights (``w_obs``, ``w_goal``), ``sigma`` (nT),
-        margin and ``normalize`` (normalised or the paper's raw cost).
+        Map, vehicle, goal, weights (``w_obs``, ``w_goal``), ``horizon`` (the
+        look-ahead, steps), ``sigma`` (nT), margin and ``normalize``.
     actions_deg : sequence of float
         Candidate yaw rates, deg/s. Paper: ``[-40, -20, 0, 20, 40]``.
     belief : {"grid", "particles"}
         The belief representation the expectation is computed on.
     depth : int
-        Number of arcs looked ahead (>= 1); 1 is the paper's policy.
-    arc_steps : int, optional
-        Steps per arc; default ``max(1, round(cell / step_length))`` (about one cell of travel).
+        Arcs the horizon is split into (``1 <= depth <= horizon``; lengths
+        differ by at most one step, :func:`~magopt.guidance.planners.eer._model.split_horizon`);
+        1 is the paper's one-decision policy. The work grows as
+        ``(A * beam * branches)^(depth - 1)`` nodes, not with the horizon.
     arc : {"turn", "hold"}
         Rotate-then-translate (default) or hold the yaw rate over the arc.
     cell : float, optional
@@ -85,11 +88,11 @@ class EERPlanner(Planner):
         Include the map's heading model (if any) in the predicted readings.
     mass_floor : float
         Grid cells lighter than ``mass_floor`` times the heaviest are skipped.
-    readings : int, optional
-        Magnetometer readings taken along one arc; default ``arc_steps`` (a
-        reading every step, the simulator's default sensor). The arc's
-        readings are modelled as one reading at the arc's end with noise
-        ``sigma / sqrt(readings)`` (they are a few centimetres apart at most).
+    reading_every : int
+        Steps between the magnetometer readings the planner assumes (1: every
+        step, the simulator's default). An arc of ``m`` steps carries
+        ``max(1, m // reading_every)`` readings, modelled as one reading at
+        the arc's end with noise ``sigma / sqrt(readings)``.
     subcells : int
         Grid mode: read the map at ``subcells x subcells`` points spread over
         each cell (a brute-force cell average; 1 is the cell centre).
@@ -101,17 +104,16 @@ class EERPlanner(Planner):
         reveals where the map changes by more than ``sigma`` across a cell
         (0.5-0.9 nats too much on the lab map's table, measured against the
         particle computation).
-    goal_scale : {"arc", "remaining"}
-        Normalisation of the goal term (with ``problem.normalize``): progress
-        per look-ahead path length (default) or relative to the remaining
-        distance (see the module notes).
-    high_info_snr : float
-        ``Plan.high_information`` is ``True`` when the largest expected
-        entropy reduction of the arcs from the belief is at least that of a
-        linear Gaussian reading at this signal-to-noise ratio,
-        ``EER >= ln(1 + high_info_snr) / 2`` nats (> 0; see
-        :func:`high_information`). Read by the simulator's adaptive
-        magnetometer rate.
+    high_info_level : float
+        ``Plan.high_information`` is ``True`` when the best feasible arc's
+        standardised EER ``(median - EER) / IQR`` is at most this level (the
+        same rule and default as DP's and the NLP's standardised metric).
+        Read by the simulator's adaptive magnetometer rate.
+    max_work : float
+        Work budget of one plan: belief nodes x arcs x belief elements (cells times
+        ``subcells**2``, or particles), estimated before any search
+        (:meth:`work_estimate`); beyond it :class:`~magopt.errors.WorkBudgetError`
+        names the estimate and the options (default ``2e7``, a few seconds).
 
     Raises
     ------
@@ -125,7 +127,6 @@ class EERPlanner(Planner):
         actions_deg: Sequence[float] = (-40.0, -20.0, 0.0, 20.0, 40.0),
         belief: Literal["grid", "particles"] = "grid",
         depth: int = 1,
-        arc_steps: int | None = None,
         arc: Literal["turn", "hold"] = "turn",
         cell: float | None = None,
         window: int | tuple[int, int] = 41,
@@ -136,11 +137,11 @@ class EERPlanner(Planner):
         root_beam: int | None = None,
         use_heading: bool = True,
         mass_floor: float = 1e-9,
-        readings: int | None = None,
+        reading_every: int = 1,
         subcells: int = 1,
         cell_likelihood: bool = True,
-        goal_scale: str = "arc",
-        high_info_snr: float = 1.0,
+        high_info_level: float = -0.5,
+        max_work: float = 2e7,
     ) -> None:
         if not isinstance(problem, GuidanceProblem):
             raise InvalidInputError(f"problem must be a GuidanceProblem, got {type(problem).__name__}")
@@ -156,12 +157,16 @@ class EERPlanner(Planner):
         self.problem = problem
         self.actions_deg = tuple(float(a) for a in acts)
         self.belief = belief
-        self.depth = v.integer("depth", depth, 1)
+        h = int(problem.horizon)
+        self.depth = v.integer("depth (arcs in the horizon)", depth, 1)
+        if self.depth > h:
+            raise InvalidInputError(
+                f"depth must be at most the problem's horizon ({h} steps: one arc per decision, at least "
+                f"one step each), got {depth!r}; raise problem.horizon for a deeper look-ahead"
+            )
         self.cell = max(problem.map.spacing) if cell is None else as_cell(cell, "cell")[0]
         if cell is not None and as_cell(cell)[0] != as_cell(cell)[1]:
             raise InvalidInputError("cell must be one side length (square cells)")
-        step = problem.vehicle.step_length
-        self.arc_steps = max(1, round(self.cell / step)) if arc_steps is None else v.integer("arc_steps", arc_steps, 1)
         self.arc = arc
         win = (window, window) if isinstance(window, (int, np.integer)) and not isinstance(window, bool) else window
         try:
@@ -180,11 +185,65 @@ class EERPlanner(Planner):
         if self.mass_floor >= 1:
             raise InvalidInputError(f"mass_floor must be in [0, 1), got {mass_floor!r}")
         self.subcells = v.integer("subcells", subcells, 1)
-        self.goal_scale = v.choice("goal_scale", goal_scale, GOAL_SCALES)
         self.cell_likelihood = v.flag("cell_likelihood", cell_likelihood)
-        self.readings = self.arc_steps if readings is None else v.integer("readings", readings, 1)
-        self.high_info_snr = v.positive("high_info_snr", high_info_snr)
-        self._omega = arc_omegas(np.radians(acts), self.arc_steps, arc)
+        self.reading_every = v.integer("reading_every (steps)", reading_every, 1)
+        self.high_info_level = v.finite("high_info_level", high_info_level)
+        self.arc_lengths = split_horizon(h, self.depth)
+        self._omegas = [arc_omegas(np.radians(acts), m, arc) for m in self.arc_lengths]
+        self._grads: NDArray[np.float64] | None = None
+        # --- issue 13: work budget, checked before any search
+        self.max_work = v.positive("max_work", max_work)
+        if belief == "grid":
+            self._check_budget(self.window[0] * self.window[1] * (self.heading_bins or 1))
+        # --- end issue 13
+
+    # --- issue 13: work budget
+    def _nodes_for(self, depth: int) -> int:
+        n_a = len(self.actions_deg)
+        first = min(self.root_beam or n_a, n_a) * self.branches
+        inner = min(self.beam, n_a) * self.branches
+        total, level = 1, 1
+        for d in range(1, depth):
+            level = first if d == 1 else level * inner
+            total += level
+        return total
+
+    @property
+    def search_nodes(self) -> int:
+        """Belief nodes one plan expands at most: the root, then ``branches`` readings per expanded action."""
+        return self._nodes_for(self.depth)
+
+    def work_estimate(self, belief_size: int) -> float:
+        """Work of one plan: belief nodes x arcs x belief elements (cells x sub-cells, or particles).
+
+        Parameters
+        ----------
+        belief_size : int
+            Elements of the belief searched: grid cells (x heading layers) or particles.
+
+        Returns
+        -------
+        float
+            The estimate compared with ``max_work``.
+        """
+        sub = self.subcells**2 if self.belief == "grid" else 1
+        return float(self.search_nodes) * len(self.actions_deg) * belief_size * sub
+
+    def _check_budget(self, belief_size: int) -> None:
+        work = self.work_estimate(belief_size)
+        if work <= self.max_work:
+            return
+        per_node = work / self.search_nodes
+        d_max = max((d for d in range(1, self.depth) if self._nodes_for(d) * per_node <= self.max_work), default=0)
+        raise WorkBudgetError(
+            f"EERPlanner: depth {self.depth} expands up to {self.search_nodes} belief nodes x "
+            f"{len(self.actions_deg)} arcs x {belief_size} belief elements = {work:.3g} per plan, over the work "
+            f"budget max_work={self.max_work:.3g}; options: "
+            + (f"depth <= {d_max}, " if d_max else "")
+            + "a smaller beam/branches/root_beam, a smaller window (grid belief) or fewer particles, or a larger "
+            "max_work"
+        )
+    # --- end issue 13
 
     # ----------------------------------------------------------------- helpers
     @property
@@ -193,50 +252,99 @@ class EERPlanner(Planner):
         return np.radians(np.asarray(self.actions_deg))
 
     @property
+    def arc_steps(self) -> int:
+        """Steps of the first arc (the whole horizon at ``depth=1``)."""
+        return self.arc_lengths[0]
+
+    @property
     def arcs(self) -> NDArray[np.float64]:
-        """Yaw-rate sequences of the candidate arcs, rad/s, shape ``(A, arc_steps)``."""
-        return self._omega.copy()
+        """Yaw-rate sequences of the first level's arcs, rad/s, shape ``(A, arc_steps)``."""
+        return self._omegas[0].copy()
+
+    @property
+    def arc_sequences(self) -> tuple[NDArray[np.float64], ...]:
+        """Yaw-rate sequences of every level's arcs, rad/s: one ``(A, m_l)`` array per level (copies)."""
+        return tuple(o.copy() for o in self._omegas)
 
     @property
     def name(self) -> str:
         """Short name used in tables."""
         return "eer" if self.depth == 1 else f"eer{self.depth}"
 
+    def readings_on(self, steps: int) -> int:
+        """Return the readings the planner assumes on an arc.
+
+        Parameters
+        ----------
+        steps : int
+            Arc length, steps.
+
+        Returns
+        -------
+        int
+            ``max(1, steps // reading_every)``.
+        """
+        return max(1, int(steps) // self.reading_every)
+
     def _node(self, belief: Belief) -> Node:
         return node_from_belief(belief, self.belief, self.cell, self.window, self.heading_bins)
 
-    def _setup(self, node: Node, goal: NDArray[np.float64]) -> Setup:
+    def _lattice(self) -> NDArray[np.float64]:
+        if self._grads is None:
+            self._grads = lattice_gradients(self.problem)
+        return self._grads
+
+    def _setup(self, node: Node, goal: NDArray[np.float64], belief: Belief) -> Setup:
         prob = self.problem
         veh = prob.vehicle
-        arcs = make_arcs(self._omega, veh.step_length, veh.dt)
         if isinstance(node, GridNode):
             area = node.area
             dxc, dyc = node.cell
-            var = (self.arc_steps * veh.sigma_xy**2 / dxc**2, self.arc_steps * veh.sigma_xy**2 / dyc**2)
         else:
             area = self.cell * self.cell
-            var = (0.0, 0.0)
-        scale = self.depth * self.arc_steps * veh.step_length if prob.normalize else 0.0
+            dxc = dyc = 0.0
+        _, info_w = prob.stage_weights(int(prob.horizon))
+        grads = self._lattice()
+        arcs, kernels, sigmas, weights, centers, scales = [], [], [], [], [], []
+        done = 0
+        cov = np.asarray(belief.cov, dtype=float)[:2, :2]
+        for om, m in zip(self._omegas, self.arc_lengths, strict=True):
+            arcs.append(make_arcs(om, veh.step_length, veh.dt))
+            if dxc > 0:
+                kernels.append((discrete_gaussian(m * veh.sigma_xy**2 / dxc**2),
+                                discrete_gaussian(m * veh.sigma_xy**2 / dyc**2)))
+            else:
+                kernels.append((discrete_gaussian(0.0), discrete_gaussian(0.0)))
+            sg = float(prob.sigma) / math.sqrt(self.readings_on(m))
+            sigmas.append(sg)
+            weights.append(float(np.sum(info_w[done:done + m])))
+            # the reference: what a reading reveals across the map to the belief predicted at this arc's end
+            cov = cov + m * veh.sigma_xy**2 * np.eye(2)
+            c, sc = info_statistics(grads, cov, sg)
+            centers.append(c)
+            scales.append(sc)
+            done += m
         return Setup(
             problem=prob,
-            arcs=arcs,
-            sigma=float(prob.sigma) / math.sqrt(self.readings),
+            level_arcs=arcs,
+            level_kernels=kernels,
+            level_sigma=sigmas,
+            level_info_weight=weights,
             area=area,
             z_step=self.z_step,
             use_heading=self.use_heading and prob.map.has_heading_model,
-            kernels=(discrete_gaussian(var[0]), discrete_gaussian(var[1])),
             mass_floor=self.mass_floor,
             subcells=self.subcells if isinstance(node, GridNode) else 1,
             cell_likelihood=self.cell_likelihood,
             goal=goal,
-            depth=self.depth,
-            scale=scale,
-            relative=self.goal_scale == "remaining",
+            root_pose=np.asarray(belief.mean, dtype=float),
+            info_center=centers,
+            info_scale=scales,
         )
 
     # ----------------------------------------------------------------- API
     def expected_entropy_reduction(self, belief: Belief | ArrayLike) -> NDArray[np.float64]:
-        """EER of each candidate arc from a belief (one arc, no search).
+        """EER of each candidate first arc from a belief (no search).
 
         Parameters
         ----------
@@ -247,15 +355,17 @@ class EERPlanner(Planner):
         Returns
         -------
         ndarray, shape (A,)
-            ``H(bel) - E_z[H(bel_{a,z})]`` per action, nats: positive when the
-            arc's reading is expected to remove uncertainty (NaN if the arc
+            ``H(bel_a) - E_z[H(bel_{a,z})]`` per action, nats (``bel_a`` the
+            belief moved along arc ``a`` before the reading): the information
+            the arc's reading is expected to bring, >= 0 (NaN if the arc
             leaves the map entirely).
         """
-        node = self._node(_as_belief(belief))
-        setup = self._setup(node, self.problem.goal_xy)
+        bel = _as_belief(belief)
+        node = self._node(bel)
+        setup = self._setup(node, self.problem.goal_xy, bel)
         pred = node.predict(setup)
         zg = quadrature(pred.h, pred.mass, pred.starts, setup.sigma, setup.area, setup.z_step, pred.sig)
-        return node.entropy - zg.eh
+        return hist_entropy(pred.mass, pred.starts, setup.area) - zg.eh
 
     def plan(self, belief: Belief | ArrayLike, goal: ArrayLike | None = None) -> Plan:
         """Choose the yaw rate that minimises the (look-ahead) EER cost.
@@ -272,44 +382,50 @@ class EERPlanner(Planner):
         Returns
         -------
         Plan
-            ``omega`` of shape ``(problem.horizon,)``: the first
-            ``problem.horizon`` steps of the look-ahead (the chosen arc, then
-            the best arcs along the most probable reading branch, continued
-            by its last yaw rate if the look-ahead is shorter); ``states`` the
-            noise-free rollout from the belief mean; ``cost`` the search
-            value; ``terms`` ``{"obs", "goal"}`` (the first arc's information
-            term and the rest of the value); ``info`` with the per-action
-            ``eer`` (nats) and ``cost`` lists, the whole
-            ``lookahead_omega`` (``depth * arc_steps`` yaw rates), ``arc_steps``,
-            ``nodes`` (beliefs expanded) and ``dt``.
+            ``omega`` of shape ``(problem.horizon,)``: the chosen arc, then
+            the best arcs along the most probable reading branch; ``states``
+            the noise-free rollout from the belief mean; ``cost`` the search
+            value (the problem's goal term of the returned sequence plus
+            ``W_obs`` times the expected information terms: the scale of DP's
+            and the NLP's cost); ``terms`` ``{"goal", "obs"}`` (the goal term
+            of ``omega`` and the rest of the value); ``info`` with the
+            per-action ``eer`` (nats), ``z`` (standardised EER) and ``cost``
+            lists of the first arc, ``arc_lengths``, ``nodes`` (beliefs
+            expanded) and ``info_center``/``info_scale`` (nats).
         """
         t0 = time.perf_counter()
         prob = self.problem
         g = prob.goal_for(goal)
         bel = _as_belief(belief)
         node = self._node(bel)
-        setup = self._setup(node, g)
-        res = search(node, setup, self.depth, True, beam=self.beam, root_beam=self.root_beam, branches=self.branches)
-        pose = np.asarray(bel.mean, dtype=float)
+        self._check_budget(int(node.p.size if isinstance(node, GridNode) else node.w.size  # type: ignore[attr-defined]
+                               ))  # issue 13: before search
+        setup = self._setup(node, g, bel)
+        res = search(node, setup, 0, np.zeros(0), beam=self.beam, root_beam=self.root_beam, branches=self.branches)
+        pose = setup.root_pose
         veh = prob.vehicle
         info: dict[str, object] = {
-            "arc_steps": self.arc_steps,
+            "arc_lengths": list(self.arc_lengths),
             "eer": res.eer.tolist(),
+            "z": res.z.tolist(),
             "cost": res.q.tolist(),
             "nodes": setup.nodes,
             "actions_deg": list(self.actions_deg),
+            "info_center": list(setup.info_center),
+            "info_scale": list(setup.info_scale),
         }
         status = PlanStatus.OPTIMAL
         if not math.isfinite(res.value):
             if np.any(np.isfinite(res.q1)):
                 res.action = int(np.argmin(res.q1))
-                res.value = float(res.q1[res.action])
+                res.value = math.nan
                 status = PlanStatus.ACCEPTABLE
                 info["note"] = "look-ahead found no feasible continuation; one-arc choice"
             else:
                 status = PlanStatus.INFEASIBLE
         if status is PlanStatus.INFEASIBLE:
-            omega = np.tile(self._omega[nearest_to_centre(prob, pose, list(self._omega))], self.depth)
+            idx = nearest_to_centre(prob, pose, list(self._omegas[0]))
+            omega = np.concatenate([om[idx] for om in self._omegas])
             cost = math.inf
             terms: dict[str, float] = {}
         else:
@@ -318,21 +434,19 @@ class EERPlanner(Planner):
             while cur.branches.get(cur.action):
                 _, cur = max(cur.branches[cur.action], key=lambda b: b[0])
                 seq.append(cur.action)
-            while len(seq) < self.depth:
-                seq.append(seq[-1])
-            omega = np.concatenate([self._omega[a] for a in seq])
+            seq += [seq[-1]] * (self.depth - len(seq))  # a branch the search did not expand: repeat its action
+            omega = np.concatenate([self._omegas[i][a] for i, a in enumerate(seq)])
+            states_b = veh.rollout(pose, omega[None, :])
+            goal_v = float(prob.goal_cost(states_b, g)[0])
+            if not math.isfinite(res.value):  # one-arc fallback: score the returned sequence alone
+                res.value = float(res.obs[res.action]) + goal_v
             cost = res.value
-            terms = {"obs": float(res.obs[res.action]), "goal": float(res.value - res.obs[res.action])}
+            terms = {"goal": goal_v, "obs": float(res.value - goal_v)}
         if float(np.hypot(*(pose[:2] - g))) <= float(prob.goal_radius):  # type: ignore[arg-type]
             status = PlanStatus.GOAL_REACHED
-        info["lookahead_omega"] = omega.tolist()
-        h = int(prob.horizon)
-        if omega.size >= h:
-            omega = omega[:h]
-        else:  # continue the last arc (heading held for "turn", yaw rate held for "hold")
-            omega = np.concatenate([omega, np.full(h - omega.size, omega[-1])])
         states = veh.rollout(pose, omega)
         states[:, 2] = wrap_angle(states[:, 2])
+        zf = np.where(np.isfinite(res.q1) & np.isfinite(res.z), res.z, np.inf)
         return Plan(
             omega=omega,
             states=states,
@@ -342,48 +456,8 @@ class EERPlanner(Planner):
             solve_time=time.perf_counter() - t0,
             info=info,
             dt=veh.dt,
-            high_information=high_information(_best(res.eer), self.high_info_snr),
+            high_information=bool(np.min(zf) <= self.high_info_level) if zf.size else False,
         )
-
-
-def high_information(eer: float, snr: float = 1.0) -> bool:
-    """Whether an arc's expected entropy reduction counts as high information.
-
-    The EER of a reading is the mutual information between the position and
-    the reading, in nats; for a linear field under a Gaussian belief it is
-    ``ln(1 + s) / 2`` with ``s = g^T P g / sigma^2`` the reading's
-    signal-to-noise ratio (how much the field varies over the belief,
-    against the noise). The rule compares with that: an arc is
-    high-information when ``eer >= ln(1 + snr) / 2``, i.e. its reading is
-    worth at least a linear reading at signal-to-noise ratio ``snr``. It is
-    free of the map's units, scale and noise level (at the default
-    ``snr = 1``, 0.35 nats: the field varies over the belief as much as the
-    noise).
-
-    Parameters
-    ----------
-    eer : float
-        Expected entropy reduction, nats (NaN: the arc leaves the map).
-    snr : float
-        Signal-to-noise ratio of the threshold (> 0).
-
-    Returns
-    -------
-    bool
-        ``True`` for a high-information arc (``False`` for NaN).
-
-    Examples
-    --------
-    >>> high_information(0.5), high_information(0.2), high_information(float("nan"))
-    (True, False, False)
-    """
-    return bool(math.isfinite(eer) and eer >= 0.5 * math.log1p(snr))
-
-
-def _best(eer: NDArray[np.float64]) -> float:
-    """Largest finite EER of the arcs, nats (NaN when every arc leaves the map)."""
-    ok = eer[np.isfinite(eer)]
-    return float(ok.max()) if ok.size else math.nan
 
 
 def _as_belief(belief: Belief | ArrayLike) -> Belief:

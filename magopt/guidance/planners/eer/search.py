@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from magopt.guidance.planners.eer._model import Setup
 from magopt.guidance.planners.eer._nodes import Node
-from magopt.guidance.planners.eer.quadrature import quadrature, strata
+from magopt.guidance.planners.eer.quadrature import hist_entropy, quadrature, strata
 
 __all__ = ["Result", "search"]
 
@@ -31,31 +31,42 @@ class Result:
     q : ndarray, shape (A,)
         Values ``Q(b, a)`` (inf where pruned or infeasible).
     q1 : ndarray, shape (A,)
-        One-arc scores (information term plus goal term).
+        One-arc scores: the arc's weighted information term plus the goal term
+        of the path so far and the arc (inf where infeasible).
     eer : ndarray, shape (A,)
         Expected entropy reduction per arc, nats.
+    z : ndarray, shape (A,)
+        The EER standardised against the map, ``(median - EER) / IQR`` (negative = informative).
     obs : ndarray, shape (A,)
-        Weighted information terms ``W_obs (1/2)^EER / depth``.
+        Weighted information terms ``W_obs I(a)`` of this level's arc.
     goal : ndarray, shape (A,)
-        Weighted goal terms (zero above the last arc).
+        Weighted goal terms of the path up to and including each arc.
     branches : dict of int to list of (float, Result)
         Reading branches (weight, child result) of each expanded action.
     """
 
     value: float
     action: int
-    q: NDArray[np.float64]  # (A,) values (inf where pruned or infeasible)
-    q1: NDArray[np.float64]  # (A,) one-arc scores
-    eer: NDArray[np.float64]  # (A,)
+    q: NDArray[np.float64]
+    q1: NDArray[np.float64]
+    eer: NDArray[np.float64]
+    z: NDArray[np.float64]
     obs: NDArray[np.float64]
     goal: NDArray[np.float64]
     branches: dict[int, list[tuple[float, Result]]] = field(default_factory=dict)
 
 
 def search(
-    node: Node, setup: Setup, levels: int, root: bool, *, beam: int, root_beam: int | None, branches: int
+    node: Node,
+    setup: Setup,
+    level: int,
+    prefix: NDArray[np.float64],
+    *,
+    beam: int,
+    root_beam: int | None,
+    branches: int,
 ) -> Result:
-    """Search ``levels`` arcs from ``node``: the one-arc scores, then the best ``beam`` actions' reading branches.
+    """Search from ``node`` at look-ahead ``level``: the one-arc scores, then the best actions' reading branches.
 
     Parameters
     ----------
@@ -63,10 +74,11 @@ def search(
         The belief node.
     setup : Setup
         The call's shared model (counts the expanded nodes in ``setup.nodes``).
-    levels : int
-        Arcs still to look ahead (>= 1).
-    root : bool
-        Whether ``node`` is the root (sets the goal term's reference distance; ``root_beam`` applies).
+    level : int
+        Look-ahead level of the node (0 = the root; ``setup.depth - 1`` is the last arc).
+    prefix : ndarray, shape (k,)
+        Yaw rates of the arcs chosen above this node, rad/s (the goal term and
+        the margin are those of the whole sequence rolled out from the belief mean).
     beam : int
         Actions expanded at inner nodes.
     root_beam : int or None
@@ -81,38 +93,39 @@ def search(
     """
     setup.nodes += 1
     prob = setup.problem
+    setup.use_level(level)
+    arcs = setup.arcs
     pred = node.predict(setup)
     zg = quadrature(pred.h, pred.mass, pred.starts, setup.sigma, setup.area, setup.z_step, pred.sig)
-    eer = node.entropy - zg.eh
-    mp0, mp = pred.most_probable()
-    if root and setup.scale > 0:
-        setup.ref_dist = float(np.hypot(*(mp0 - setup.goal)))
-    feas = setup.feasible(node.pose) & np.isfinite(eer)
-    with np.errstate(over="ignore"):
-        obs = prob.w_obs * np.power(0.5, np.where(np.isfinite(eer), eer, 0.0)) / setup.depth
-    goal_t = prob.w_goal * setup.goal_term(mp) if levels == 1 else np.zeros(len(eer))
-    q1 = obs + prob.w_goal * setup.goal_term(mp)
-    q1 = np.where(feas, q1, math.inf)
-    if levels == 1:
-        q = q1
-        res = Result(float(np.min(q)), int(np.argmin(q)), q, q1, eer, obs, goal_t)
-        return res
+    # the reading's information: the predicted (moved, diffused) belief's entropy less the expected posterior's
+    eer = hist_entropy(pred.mass, pred.starts, setup.area) - zg.eh
+    info, z = setup.info_terms(eer, level)
+    paths = setup.paths(prefix)
+    feas = setup.feasible(paths) & np.isfinite(eer)
+    obs = prob.w_obs * info
+    goal_t = setup.goal_terms(paths)
+    q1 = np.where(feas, obs + goal_t, math.inf)
+    last = level == setup.depth - 1
+    if last:
+        return Result(float(np.min(q1)), int(np.argmin(q1)), q1, q1, eer, z, obs, goal_t)
     q = np.full(q1.size, math.inf)
-    limit = root_beam if root else beam
+    limit = root_beam if level == 0 else beam
     order = [int(a) for a in np.argsort(q1, kind="stable") if np.isfinite(q1[a])]
     if limit is not None:
         order = order[:limit]
-    res = Result(math.inf, int(np.argmin(q1)), q, q1, eer, obs, goal_t)
+    res = Result(math.inf, int(np.argmin(q1)), q, q1, eer, z, obs, goal_t)
     for a in order:
         kids: list[tuple[float, Result]] = []
         total = 0.0
-        for z, wt in strata(zg, a, branches):
-            lik = pred.likelihood(a, z, setup.sigma)
+        seq = np.concatenate([prefix, arcs.omega[a]])
+        for zr, wt in strata(zg, a, branches):
+            lik = pred.likelihood(a, zr, setup.sigma)
             s = float(lik.sum())
             if not s > 0:
                 continue
-            child = node.child(pred, a, setup.arcs, lik / s)
-            sub = search(child, setup, levels - 1, False, beam=beam, root_beam=root_beam, branches=branches)
+            child = node.child(pred, a, arcs, lik / s)
+            sub = search(child, setup, level + 1, seq, beam=beam, root_beam=root_beam, branches=branches)
+            setup.use_level(level)
             kids.append((wt, sub))
             total += wt * sub.value
         wsum = sum(w for w, _ in kids)
@@ -123,4 +136,3 @@ def search(
         res.value = float(np.min(q))
         res.action = int(np.argmin(q))
     return res
-

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from magopt._signals import honour_interrupts
 from magopt.guidance.metrics import MIN_EIG_SMOOTH, casadi_metric, metric_id, trace_inverse
 from magopt.guidance.planners.nlp.local_field import LocalField
 from magopt.guidance.planners.nlp.options import SUCCESS_STATUSES, IpoptOptions
@@ -110,28 +111,27 @@ def sx_cost(problem: GuidanceProblem, fields: Sequence[LocalField], S: Any, goal
     def dist(j: int) -> Any:
         return ca.sqrt((S[0, j] - goal[0]) ** 2 + (S[1, j] - goal[1]) ** 2 + 1e-12)
 
-    if problem.normalize:
-        goal_sum = dist(h) - dist(0)
-    else:
-        goal_sum = 0
-        for j in range(1, n1):
-            goal_sum = goal_sum + ell**2 * ((S[0, j] - goal[0]) ** 2 + (S[1, j] - goal[1]) ** 2)
-    cost = problem.w_goal * goal_sum
+    gw, iw = problem.stage_weights(h)
+    cost: Any = 0
+    for j in range(1, n1):
+        if problem.normalize:
+            cost = cost + float(gw[j - 1]) * (dist(j) - dist(j - 1))
+        else:
+            cost = cost + float(gw[j - 1]) * ell**2 * ((S[0, j] - goal[0]) ** 2 + (S[1, j] - goal[1]) ** 2)
     if problem.w_obs > 0:
         if problem.stage_additive:
-            info_sum = 0
             for j in range(1, n1):
+                if iw[j - 1] == 0.0:
+                    continue
                 val = stage_function(fields[j - 1])(S[0:2, j], S[2, j], Ps[j - 1])
-                info_sum = info_sum + problem.casadi_squash((val - nz.info_center) / nz.info_scale)
+                cost = cost + float(iw[j - 1]) * problem.casadi_squash((val - nz.info_center) / nz.info_scale)
         else:
             F = ca.SX.eye(2) / nz.prior_std**2
             for j in range(1, n1):
                 F = F + stage_function(fields[j - 1])(S[0:2, j], Ps[j - 1])
             val = trace_inverse(F[0, 0], 0.5 * (F[0, 1] + F[1, 0]), F[1, 1])
-            info_sum = (h if problem.normalize else 1.0) * problem.casadi_squash(
-                (val - nz.info_center) / nz.info_scale
-            )
-        cost = cost + problem.w_obs * info_sum
+            fac = float(np.sum(iw)) if problem.normalize else problem.w_obs
+            cost = cost + fac * problem.casadi_squash((val - nz.info_center) / nz.info_scale)
     return cost
 
 
@@ -376,9 +376,12 @@ class Transcription:
             args["lam_g0"] = lam_g0
         t0 = time.perf_counter()
         try:
-            sol = solver(**args)
+            with honour_interrupts():  # issue 13: CasADi swallows Ctrl-C inside IPOPT; raise it again
+                sol = solver(**args)
             stats = solver.stats()
             status = str(stats.get("return_status", "unknown"))
+            if status == "User_Requested_Stop":  # no callback of ours stops IPOPT: only an interrupt does
+                raise KeyboardInterrupt
             iters = int(stats.get("iter_count", 0))
             w = np.asarray(sol["x"], dtype=float).ravel()
             lam_x = np.asarray(sol["lam_x"], dtype=float).ravel()

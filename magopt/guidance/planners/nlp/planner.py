@@ -90,8 +90,9 @@ class NLPPlanner(Planner):
         scaled to ``max_rate_deg``.
     dp_horizon : int or None
         Horizon of the DP seed and fallback (>= 1); steps beyond it are padded
-        with goal pursuit. ``None``: the problem's horizon, at most 6 (DP cost
-        grows as ``|A|^H``). With ``dp_horizon >= horizon`` the ``"dp"`` plan
+        with goal pursuit. ``None``: the problem's horizon, at most 8 (the
+        branch and bound of the DP is practical to 8 steps; its cost grows as
+        ``|A|^H``). With ``dp_horizon >= horizon`` the ``"dp"`` plan
         is never worse than the DP plan.
     multistart_actions_deg : sequence of float or None
         Constant yaw rates (deg/s) of the ``"multistart"`` guesses; ``None``:
@@ -123,7 +124,9 @@ class NLPPlanner(Planner):
     ``ipopt_status`` (of the best or last solve), ``iterations`` (summed over
     the solves of the call), ``solves``, ``solver_time`` (s), ``warm``,
     ``failures`` (failed calls in a row), ``nlp_cost`` (the NLP's cost of its
-    own solution, or NaN), ``goal_distance`` (m), ``information_level`` and
+    own solution, or NaN), ``seed_cost`` (the numpy cost of the DP seed or the
+    best screened guess, NaN for ``"multistart"``; the plan's cost is never
+    above it), ``goal_distance`` (m), ``information_level`` and
     ``high_information``.
     """
 
@@ -164,7 +167,7 @@ class NLPPlanner(Planner):
             else self._actions("multistart_actions_deg", multistart_actions_deg)
         )
         if dp_horizon is None:
-            self.dp_horizon = min(int(problem.horizon), 6)
+            self.dp_horizon = min(int(problem.horizon), 8)
         else:
             self.dp_horizon = min(v.integer("dp_horizon", dp_horizon, 1), int(problem.horizon))
         self.max_failures = v.integer("max_failures", max_failures, 1)
@@ -472,6 +475,7 @@ class NLPPlanner(Planner):
                 "pinned": best_pinned,
                 "failures": self._failures,
                 "nlp_cost": nlp_cost,
+                "seed_cost": math.nan if seed is None else seed.cost,
                 "goal_distance": d0,
                 "information_level": level,
             },
