@@ -19,9 +19,9 @@ from magopt.guidance.planners.nlp import NLPPlanner
 from magopt.guidance.problem import GuidanceProblem
 from magopt.maps import survey
 from magopt.maps.grid import MagneticMap
-from magopt.sim.closed_loop import Run, simulate
+from magopt.sim.closed_loop import simulate
 from magopt.sim.online import Command, Navigator, Odometry
-from magopt.sim.run import load_run
+from magopt.sim.run import Run, load_run
 from magopt.sim.scenario import Scenario
 
 __all__ = [

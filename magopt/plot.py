@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from magopt.sim.closed_loop import Run
+    from magopt.sim.run import Run
 
 __all__ = [
     "bars", "covariance_traces", "entropies", "log_axis", "map_contours", "pyplot", "run_comparison", "run_figure",

@@ -23,7 +23,7 @@ import pytest
 from scipy import stats
 
 import magopt as mo
-from magopt.sim.closed_loop import Run
+from magopt.sim.run import Run
 
 pytestmark = pytest.mark.slow
 

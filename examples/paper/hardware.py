@@ -33,7 +33,7 @@ from tqdm import tqdm
 
 from magopt import plot
 from magopt.experiments.stats import mean_ci, paired_test
-from magopt.sim.closed_loop import Run
+from magopt.sim.run import Run
 from magopt.sim.scenario import Scenario
 
 W_OBS = 1.5

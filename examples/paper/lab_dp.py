@@ -31,7 +31,8 @@ import magopt as mo
 from magopt import plot
 from magopt.estimation.particle_filter import ParticleFilter
 from magopt.guidance.planners.dp import DPPlanner
-from magopt.sim.closed_loop import Run, simulate
+from magopt.sim.closed_loop import simulate
+from magopt.sim.run import Run
 
 START = (-2.0, 0.5, 0.0)
 GOAL = (2.0, 2.5)

@@ -42,7 +42,8 @@ from magopt.estimation.grid_filter import GridFilter
 from magopt.estimation.particle_filter import ParticleFilter
 from magopt.experiments.stats import paired_test
 from magopt.guidance.planners.eer import EERPlanner
-from magopt.sim.closed_loop import Run, simulate
+from magopt.sim.closed_loop import simulate
+from magopt.sim.run import Run
 
 START = (-2.0, 0.5, 0.0)
 GOAL = (2.0, 2.5)

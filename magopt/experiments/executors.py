@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     import xarray
 
     from magopt.experiments.config import SweepConfig
-    from magopt.sim.closed_loop import Run
+    from magopt.sim.run import Run
 
 __all__ = ["RunTask", "Sink", "TaskFailed", "dask_client", "run_dask", "run_inline", "run_processes"]
 

@@ -39,7 +39,7 @@ if TYPE_CHECKING:
     import xarray
     from matplotlib.figure import Figure
 
-    from magopt.sim.closed_loop import Run
+    from magopt.sim.run import Run
 
 __all__ = ["grouped_bars", "write_figures"]
 

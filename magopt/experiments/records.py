@@ -29,7 +29,7 @@ from magopt.guidance.planners.base import PlanStatus
 if TYPE_CHECKING:
     import xarray
 
-    from magopt.sim.closed_loop import Run
+    from magopt.sim.run import Run
 
 __all__ = [
     "FILTER_EVENTS",

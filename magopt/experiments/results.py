@@ -17,7 +17,7 @@ import numpy as np
 
 from magopt.errors import InvalidInputError
 from magopt.experiments import records
-from magopt.sim.closed_loop import Run
+from magopt.sim.run import Run
 
 if TYPE_CHECKING:
     import xarray

@@ -22,7 +22,7 @@ from magopt.experiments import records
 if TYPE_CHECKING:
     from magopt.experiments.config import PlannerSpec, SweepConfig
     from magopt.guidance.planners.base import Planner
-    from magopt.sim.closed_loop import Run
+    from magopt.sim.run import Run
     from magopt.sim.scenario import Scenario
 
 __all__ = ["Task", "cell_planner", "cell_scenario", "run_task", "warm_worker"]

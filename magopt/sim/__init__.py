@@ -6,9 +6,9 @@ Fourth wing of the data flow: calls planners only through the
 """
 
 from magopt.estimation.filtering import Filter
-from magopt.sim.closed_loop import Run, simulate
+from magopt.sim.closed_loop import simulate
 from magopt.sim.online import Command, Navigator, Odometry
-from magopt.sim.run import load_run, save_run
+from magopt.sim.run import Run, load_run, save_run
 from magopt.sim.scenario import MISSIONS, Scenario, default_mission, map_scale
 
 __all__ = [

@@ -43,7 +43,7 @@ from magopt.sim.run import Run
 if TYPE_CHECKING:
     pass
 
-__all__ = ["Run", "simulate"]
+__all__ = ["simulate"]
 
 
 def _map_label(problem: GuidanceProblem, map_name: str | None) -> str:

@@ -71,7 +71,8 @@ from magopt.maps.builtin import names as builtin_names
 from magopt.maps.builtin import resolve
 from magopt.maps.grid import MagneticMap
 from magopt.rng import RngLike
-from magopt.sim.closed_loop import Run, simulate
+from magopt.sim.closed_loop import simulate
+from magopt.sim.run import Run
 
 __all__ = ["MISSIONS", "PRESETS", "Scenario", "default_mission", "map_scale", "sensor_steps"]
 
