@@ -428,7 +428,9 @@ def test_sigint_stops_magopt_run_with_the_nlp_and_writes_no_json(tmp_path: Path)
     cmd = [sys.executable, "-c", "import sys, time; from magopt.cli.app import main; "
            "import magopt.guidance.planners.nlp as n; open('started', 'w').close(); "
            "sys.exit(main(sys.argv[1:]))",
-           "run", "--planner", "nlp", "--horizon", "20", "--steps", "400", "--particles", "100", "--json", "r.json"]
+           # a long mission (the 400 m field map, ~900 steps): still planning when the signal comes
+           "run", "--map", "field", "--planner", "nlp", "--horizon", "20", "--steps", "3000", "--particles", "100",
+           "--json", "r.json"]
     started = tmp_path / "started"
 
     def running() -> bool:  # the command line started; give it time to be deep in the NLP solves

@@ -140,7 +140,7 @@ def test_a_regular_install_ships_and_finds_the_maps(tmp_path):
     # -S: no site processing, so the editable checkout is invisible; dependencies come from this environment
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(target), sysconfig.get_paths()["purelib"]]))
     code = (
-        "import magopt, magopt.maps.builtin as mm; print(magopt.__file__); "
+        "import magopt, magopt.maps.catalog as mm; print(magopt.__file__); "
         "print([mm.builtin(n).shape for n in mm.names()])"
     )
     run = subprocess.run(

@@ -197,7 +197,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     p0 = None if args.p0 is None else (args.p0[0], args.p0[1], math.radians(args.p0[2]))
     source: Any = args.map
     if getattr(args, "fill", None) is not None:  # 14A: `run --fill` (NaN nodes of a map file)
-        from magopt.maps.builtin import resolve
+        from magopt.maps.catalog import resolve
 
         source = resolve(args.map, fill=args.fill)
     return Scenario.from_map(

@@ -358,7 +358,7 @@ def run_map_compare(args: argparse.Namespace) -> int:
     int
         0 on success, 2 on bad input (message on stderr).
     """
-    from magopt.maps.builtin import resolve
+    from magopt.maps.catalog import resolve
     from magopt.maps.survey import compare
 
     try:

@@ -54,7 +54,7 @@ def run_plot(args: argparse.Namespace) -> int:
         Exit status 0.
     """
     from magopt._atomic import check_output
-    from magopt.maps.builtin import resolve
+    from magopt.maps.catalog import resolve
     from magopt.sim.run import load_run
 
     out = check_output("--out", args.out, suffixes=_FIGURE_SUFFIXES)

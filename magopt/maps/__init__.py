@@ -11,7 +11,7 @@ Examples
 True
 """
 
-from magopt.maps.builtin import builtin, names, path, resolve
+from magopt.maps.catalog import builtin, names, path, resolve
 from magopt.maps.grid import MagneticMap
 
 __all__ = ["MagneticMap", "builtin", "names", "path", "resolve"]

@@ -142,8 +142,8 @@ def _gradient_stats(
 
 
 def _file(source: str | Path) -> Path:
-    from magopt.maps.builtin import names
-    from magopt.maps.builtin import path as builtin_path
+    from magopt.maps.catalog import names
+    from magopt.maps.catalog import path as builtin_path
 
     if isinstance(source, str) and source in names():
         return builtin_path(source)

@@ -67,8 +67,8 @@ from magopt.estimation.vehicle import Unicycle
 from magopt.guidance.planners import make_planner, rate_options
 from magopt.guidance.planners.base import Planner
 from magopt.guidance.problem import GuidanceProblem
-from magopt.maps.builtin import names as builtin_names
-from magopt.maps.builtin import resolve
+from magopt.maps.catalog import names as builtin_names
+from magopt.maps.catalog import resolve
 from magopt.maps.grid import MagneticMap
 from magopt.rng import RngLike
 from magopt.sim.closed_loop import simulate
