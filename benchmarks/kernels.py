@@ -1,28 +1,47 @@
-"""Kernel benchmarks: map derivatives and the particle-filter step, against straightforward baselines.
+"""Kernel benchmarks: map derivatives and the particle-filter step, against compiled references and peers.
 
 Run by hand::
 
     python benchmarks/kernels.py [--quick]
 
-Prints Markdown tables (medians of repeated timings with ``time.perf_counter``) and
+Prints Markdown tables (medians of repeated timings with ``time.perf_counter``, every
+implementation timed interleaved with the others in this process), the load average, and
 PASS/FAIL for each target:
 
-(a) map value + gradient + Hessian per point at N = 1e3 and 1e5: magopt's numpy face
-    (``MagneticMap.derivatives``, per-cell bicubic table + numba kernel) vs the CasADi
-    B-spline face (``m.casadi()``; one Function returning value, gradient and the
-    jacobian-of-gradient Hessian on MX, ``.map(N)`` on a (2, N) array), with scipy's
-    ``RectBivariateSpline.ev`` called six times as a reference.
-    Target: ours >= 10x faster per point than CasADi at N = 1e5.
-(b) one particle-filter step (predict + update + systematic resampling, forced every step
-    for a fair comparison) at N = 1e3 and 1e5: magopt's ``ParticleFilter`` vs a bare numpy
-    floor written here (propagate, hand-written bilinear lookup on the node grid, logsumexp,
-    cumsum + searchsorted resampling) vs the same floor with
-    ``filterpy.monte_carlo.systematic_resample``. Both measurement models are timed: the
-    anomaly only, and anomaly + heading model (the floor then does three bilinear lookups).
-    Targets at N = 1e3: ours <= 1.5x the numpy floor and >= 2x faster than the filterpy version.
+(a) map value + gradient + Hessian per point at N = 1e3, 1e4 and 1e5: magopt's numpy face
+    (``MagneticMap.derivatives``: checks, per-cell bicubic table, numba kernel) vs an in-run
+    compiled reference of the same work (``kernel_refs.ref_vgh``: one numba loop over the same
+    cell table into preallocated outputs, written for speed), the CasADi B-spline face
+    (``m.casadi()``; one Function returning value, gradient and the jacobian-of-gradient Hessian
+    on MX, ``.map(N)``) and scipy's ``RectBivariateSpline.ev`` called six times.
+    Targets at N = 1e5: ours <= 2x the reference per point, and >= 10x faster than CasADi.
+(b) one particle-filter step (predict + update + systematic resampling, forced every step in
+    every implementation, + the belief's mean pose and trace of the position covariance) at
+    N = 1e3 and 1e5: magopt's ``ParticleFilter`` vs an in-run compiled reference
+    (``kernel_refs.ref_pf_step``: one numba loop with numpy's ``Generator`` for the draws), a bare
+    numpy floor written here (bilinear lookup on the node grid, logsumexp, searchsorted
+    resampling) and the same floor with ``filterpy.monte_carlo.systematic_resample``. Both
+    measurement models are timed: the anomaly only, and anomaly + heading model.
+    Targets at N = 1e3: ours <= 1.5x the compiled reference, <= 1.5x the numpy floor and >= 2x
+    faster than the filterpy version.
+(c) scale: the filter step at 1e3 .. 1e6 particles, ours and the reference, throughput in
+    particle-steps per second per core, and the reference with numba's ``parallel=True`` loops
+    on every core (does it pay?).
 
 The map is the built-in ``lab`` map when its data file exists, else a synthetic map of the
 same size. Absolute times depend on the machine; the targets are ratios.
+
+Where the time goes (profiled 2026-12-15 on the shared 2-core machine, load ~7, minimum of
+3000 calls; lab map, 1000 particles, anomaly + heading model): one filter step ~92 us =
+``Generator.standard_normal((N, 3))`` 29 us (the reference draws the same) + predict kernel
+15.5 us (two scalar trig calls per particle: 6.7 us) + weigh kernel 32.6 us (19.8 us without
+the heading model; 3.5 us of it is numba's dispatch of 29 arrays in 5 tuples) + the fused
+normalise / resample / moments kernel 15.7 us + Python (argument checks, properties, 8 small
+allocations) ~11 us. Before this work the belief alone cost 150 us a step (scipy's logsumexp
+~100 us and numpy moments), ``parts[idx]`` 9.5 us and numpy's cos/sin 9 us. Map value +
+gradient + Hessian at 1e5 points: the kernel 25 ns/pt (was 49: a ``coef[i, j]`` view built per
+point and no FMA), ``MagneticMap.derivatives`` adds 6-14 ns/pt (point checks, the inside test,
+output allocation); at 1e3 points its fixed Python cost (~30 us) dominates.
 """
 
 from __future__ import annotations
@@ -37,7 +56,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
+import numba
 import numpy as np
+from kernel_refs import ref_pf_step, ref_pf_step_parallel, ref_vgh
 from numpy.typing import NDArray
 from scipy.interpolate import RectBivariateSpline
 from scipy.special import logsumexp
@@ -75,6 +96,30 @@ def interleaved(
     return {k: statistics.median(v) for k, v in samples.items()}
 
 
+def interleaved_steps(
+    impls: dict[str, tuple[Callable[[], object], Callable[[int], object]]], steps: int, repeats: int
+) -> dict[str, float]:
+    """Median time (s) of one step of each implementation, the implementations alternating step by step.
+
+    ``impls[key] = (setup, step)``: ``setup()`` starts a run (untimed), ``step(k)`` is its step ``k``.
+    Alternating single steps keeps the ratios fair on a loaded machine (a burst of load hits every
+    implementation alike); one untimed run first (numba compilation, caches).
+    """
+    for setup, step in impls.values():
+        setup()
+        step(0)
+    samples: dict[str, list[float]] = {k: [] for k in impls}
+    for _ in range(repeats):
+        for setup, _step in impls.values():
+            setup()
+        for k in range(steps):
+            for key, (_setup, step) in impls.items():
+                t0 = time.perf_counter()
+                step(k)
+                samples[key].append(time.perf_counter() - t0)
+    return {k: statistics.median(v) for k, v in samples.items()}
+
+
 def load_map() -> tuple[mo.MagneticMap, str]:
     try:
         return mo.maps.builtin("lab"), "lab (built-in)"
@@ -88,6 +133,11 @@ def load_map() -> tuple[mo.MagneticMap, str]:
 
 def verdict(ok: bool) -> str:
     return "PASS" if ok else "FAIL"
+
+
+def load() -> str:
+    a, b, c = os.getloadavg()
+    return f"load average {a:.2f} {b:.2f} {c:.2f} ({os.cpu_count()} CPUs)"
 
 
 # ------------------------------------------------------------------------------ (a) map kernels
@@ -106,25 +156,34 @@ def bench_map(m: mo.MagneticMap, quick: bool) -> bool:
     spl = RectBivariateSpline(m.x, m.y, m.values.T, kx=3, ky=3, s=m.values.size * m.smoothing**2)
     orders = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
     rows = []
-    target_ok = False
-    for n in (1_000, 100_000):
+    target_ok = ref_ok = False
+    tab = m.table
+    for n in (1_000, 10_000, 100_000):
         xy = np.column_stack([rng.uniform(x0, x1, n), rng.uniform(y0, y1, n)])
         big = n >= 100_000
-        reps = (3 if quick else 7) if big else (20 if quick else 100)
+        reps = (15 if quick else 31) if big else (30 if quick else 100)
 
         fm = casadi_vgh(m, n)
         pts = np.ascontiguousarray(xy.T)
-        px, py = xy[:, 0], xy[:, 1]
+        px, py = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+        rv, rg, rh = np.empty(n), np.empty((n, 2)), np.empty((n, 2, 2))
+
+        def ref(px: NDArray[np.float64] = px, py: NDArray[np.float64] = py, rv: NDArray[np.float64] = rv,
+                rg: NDArray[np.float64] = rg, rh: NDArray[np.float64] = rh) -> None:
+            ref_vgh(tab.bx, tab.by, tab.x_lut, tab.y_lut, float(tab.inv_w[0]), float(tab.inv_w[1]), tab.coef,
+                    px, py, rv, rg, rh)
+
         t = interleaved(
             {
                 "ours": lambda xy=xy: m.derivatives(xy),
+                "ref": ref,
                 "casadi": lambda fm=fm, pts=pts: fm(pts),
                 "scipy": lambda px=px, py=py: [spl.ev(px, py, dx=a, dy=b) for a, b in orders],
             },
             reps,
             1 if big else 5,
         )
-        t_ours, t_ca, t_sp = t["ours"], t["casadi"], t["scipy"]
+        t_ours, t_ref, t_ca, t_sp = t["ours"], t["ref"], t["casadi"], t["scipy"]
 
         # the faces agree (value, gradient, Hessian): a benchmark of wrong numbers is worthless
         v, g, hs = m.derivatives(xy)
@@ -134,20 +193,31 @@ def bench_map(m: mo.MagneticMap, quick: bool) -> bool:
             float(np.abs(g - cg.T).max()),
             float(np.abs(hs - ch.reshape(2, n, 2).transpose(1, 0, 2)).max()),
         )
-        rows.append((n, t_ours / n * 1e9, t_ca / n * 1e9, t_sp / n * 1e9, t_ca / t_ours, err))
+        ref()
+        scale = max(1.0, float(np.abs(v).max()))
+        err_ref = max(float(np.abs(v - rv).max()), float(np.abs(g - rg).max()), float(np.abs(hs - rh).max()))
+        if err_ref > 1e-9 * scale * 1e3:
+            raise RuntimeError(f"the reference disagrees with magopt's kernel: {err_ref:.3g}")
+        rows.append((n, t_ours / n * 1e9, t_ref / n * 1e9, t_ca / n * 1e9, t_sp / n * 1e9, err, err_ref))
         if big:
             target_ok = t_ca / t_ours >= 10.0
+            ref_ok = t_ours <= 2.0 * t_ref
 
-    print("### (a) map value + gradient + Hessian, per point\n")
+    print(f"### (a) map value + gradient + Hessian, per point\n\n{load()}\n")
     print(
-        "| N | ours `derivatives` (ns/pt) | CasADi B-spline map (ns/pt) | scipy `ev` x6 (ns/pt) "
-        "| speed-up vs CasADi | max abs diff ours-CasADi |"
+        "| N | ours `derivatives` (ns/pt) | compiled reference (ns/pt) | ours / reference "
+        "| CasADi B-spline map (ns/pt) | scipy `ev` x6 (ns/pt) | speed-up vs CasADi "
+        "| max abs diff ours-CasADi | ours-reference |"
     )
-    print("|---:|---:|---:|---:|---:|---:|")
-    for n, a, c, s, r, e in rows:
-        print(f"| {n:,} | {a:,.1f} | {c:,.1f} | {s:,.1f} | {r:,.1f}x | {e:.1e} |")
-    print(f"\nTarget: ours >= 10x faster than CasADi at N = 1e5: **{verdict(target_ok)}** ({rows[-1][4]:.1f}x)\n")
-    return target_ok
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for n, a, r, c, s, e, er in rows:
+        print(f"| {n:,} | {a:,.1f} | {r:,.1f} | {a / r:.2f} | {c:,.1f} | {s:,.1f} | {c / a:,.1f}x | {e:.1e} "
+              f"| {er:.1e} |")
+    last = rows[-1]
+    print(f"\nTarget: ours <= 2x the compiled reference per point at N = 1e5: **{verdict(ref_ok)}** "
+          f"({last[1] / last[2]:.2f}x)  ")
+    print(f"Target: ours >= 10x faster than CasADi at N = 1e5: **{verdict(target_ok)}** ({last[3] / last[1]:.1f}x)\n")
+    return target_ok and ref_ok
 
 
 # ------------------------------------------------------------------------------ (b) filter step
@@ -234,9 +304,48 @@ class NumpyFloor:
         else:
             idx = self.resampler(w, self.rng)
         self.p = q[idx]
+        # the belief's mean pose (circular heading) and trace of the position covariance, as every row does
+        p = self.p
+        mxy = p[:, :2].mean(axis=0)
+        self.est = np.array([mxy[0], mxy[1], math.atan2(float(np.sin(p[:, 2]).sum()), float(np.cos(p[:, 2]).sum()))])
+        self.trace = float(((p[:, :2] - mxy) ** 2).sum() / self.n)
 
     def mean(self) -> NDArray[np.float64]:
         return self.p.mean(axis=0)
+
+
+class CompiledRef:
+    """The in-run compiled reference step (``kernel_refs.ref_pf_step``) with its state and buffers."""
+
+    def __init__(self, m: mo.MagneticMap, veh: mo.Unicycle, n: int, sigma: float, heading: bool,
+                 parallel: bool = False) -> None:
+        t = m.table
+        heads = m.heading_tables if heading and m.has_heading_model else None
+        if heads is not None and not all(np.array_equal(h.bx, t.bx) and np.array_equal(h.by, t.by) for h in heads):
+            raise RuntimeError("the reference assumes heading tables on the anomaly table's knots")
+        self.args = (t.bx, t.by, t.x_lut, t.y_lut, float(t.inv_w[0]), float(t.inv_w[1]), t.coef,
+                     heads[0].coef if heads else t.coef, heads[1].coef if heads else t.coef, heads is not None)
+        self.v_dt, self.dt = veh.speed * veh.dt, veh.dt
+        self.sxy, self.sth = float(veh.noise_std[0]), float(veh.noise_std[2])
+        self.n, self.inv_sig = n, 1.0 / sigma
+        self.rng = np.random.default_rng(0)
+        self.kernel = ref_pf_step_parallel if parallel else ref_pf_step
+        self.q, self.qcs, self.lw = np.empty((n, 3)), np.empty((n, 2)), np.empty(n)
+        self.p, self.cs = np.empty((n, 3)), np.empty((n, 2))
+        self.out, self.out_cs, self.est = np.empty((n, 3)), np.empty((n, 2)), np.empty(3)
+        self.trace = 0.0
+
+    def initialize(self, pose: NDArray[np.float64]) -> None:
+        self.p = pose + self.rng.standard_normal((self.n, 3)) * np.sqrt(np.diag(PAPER_P0))
+        self.cs = np.column_stack([np.cos(self.p[:, 2]), np.sin(self.p[:, 2])])
+
+    def step(self, omega: float, z: float) -> None:
+        noise = self.rng.standard_normal((self.n, 3))
+        u = self.rng.random()
+        self.trace = self.kernel(self.p, self.cs, noise, u, omega * self.dt, self.v_dt, self.sxy, self.sth, z,
+                                 self.inv_sig, *self.args, self.q, self.qcs, self.lw, self.out, self.out_cs, self.est)
+        self.p, self.out = self.out, self.p
+        self.cs, self.out_cs = self.out_cs, self.cs
 
 
 def filterpy_resampler() -> Callable[[NDArray[np.float64], np.random.Generator], NDArray[np.int64]]:
@@ -251,14 +360,14 @@ def filterpy_resampler() -> Callable[[NDArray[np.float64], np.random.Generator],
     return resample
 
 
-def run_steps(step: Callable[[int], None], steps: int) -> Callable[[], None]:
-    """A callable running ``steps`` steps (its time / steps is the per-step time)."""
+def _pf_step(pf: ParticleFilter, sc: Scenario) -> Callable[[int], None]:
+    def step(k: int) -> None:
+        pf.predict(float(sc.omega[k]))
+        pf.update(float(sc.z[k]))
+        b = pf.belief  # the estimate a closed loop reads every step
+        _ = b.mean, b.cov_trace
 
-    def run() -> None:
-        for k in range(steps):
-            step(k)
-
-    return run
+    return step
 
 
 def bench_filter(m: mo.MagneticMap, quick: bool) -> bool:
@@ -270,68 +379,122 @@ def bench_filter(m: mo.MagneticMap, quick: bool) -> bool:
     for heading in variants:
         for n in (1_000, 100_000):
             big = n >= 100_000
-            steps = (10 if quick else 20) if big else (100 if quick else 300)
-            repeats = 3 if quick else 7
+            steps = (5 if quick else 10) if big else (100 if quick else 200)
+            repeats = 3 if quick else 5
             sc = make_scenario(m, veh, steps, sigma, heading)
 
             pf = ParticleFilter(m, veh, n=n, sigma=sigma, rng=0, resample_threshold=1.0, use_heading=heading)
-
-            def pf_step(k: int, pf: ParticleFilter = pf, sc: Scenario = sc) -> None:
-                pf.predict(float(sc.omega[k]))
-                pf.update(float(sc.z[k]))
-
+            ref = CompiledRef(m, veh, n, sigma, heading)
             floor = NumpyFloor(m, veh, n, sigma, heading)
             fp = NumpyFloor(m, veh, n, sigma, heading, resampler=filterpy_resampler())
-            fp_steps = steps if not big else max(3, steps // 4)
-            t = interleaved(
-                {
-                    "ours": run_steps(pf_step, steps),
-                    "floor": run_steps(lambda k, f=floor, sc=sc: f.step(float(sc.omega[k]), float(sc.z[k])), steps),
-                    "filterpy": run_steps(lambda k, f=fp, sc=sc: f.step(float(sc.omega[k]), float(sc.z[k])), fp_steps),
-                },
+            ours = (lambda pf=pf, sc=sc: pf.initialize(sc.start), _pf_step(pf, sc))
+            # two groups, each alternating with ours step by step: the compiled pair alone (a numpy step
+            # in between would flush the caches of both), then the numpy floors
+            t = interleaved_steps(
+                {"ours": ours, "ref": (lambda f=ref, sc=sc: f.initialize(sc.start),
+                                       lambda k, f=ref, sc=sc: f.step(float(sc.omega[k]), float(sc.z[k])))},
+                steps,
                 repeats,
-                setups={
-                    "ours": lambda pf=pf, sc=sc: pf.initialize(sc.start),
-                    "floor": lambda f=floor, sc=sc: f.initialize(sc.start),
-                    "filterpy": lambda f=fp, sc=sc: f.initialize(sc.start),
-                },
             )
-            t_ours, t_floor, t_fp = t["ours"] / steps, t["floor"] / steps, t["filterpy"] / fp_steps
+            u = interleaved_steps(
+                {
+                    "ours": ours,
+                    "floor": (lambda f=floor, sc=sc: f.initialize(sc.start),
+                              lambda k, f=floor, sc=sc: f.step(float(sc.omega[k]), float(sc.z[k]))),
+                    "filterpy": (lambda f=fp, sc=sc: f.initialize(sc.start),
+                                 lambda k, f=fp, sc=sc: f.step(float(sc.omega[k]), float(sc.z[k]))),
+                },
+                steps,
+                repeats,
+            )
+            t_ours, t_ref = t["ours"], t["ref"]
+            t_floor, t_fp = t_ours * u["floor"] / u["ours"], t_ours * u["filterpy"] / u["ours"]
             events = pf.events
-            err = float(np.linalg.norm(pf.belief.mean[:2] - floor.mean()[:2]))
-            rows.append((heading, n, t_ours, t_floor, t_fp, err, events))
+            err = float(np.linalg.norm(pf.belief.mean[:2] - ref.est[:2]))
+            if err > 0.5:
+                raise RuntimeError(f"ours and the reference track different things: |mean difference| {err:.3f} m")
+            rows.append((heading, n, t_ours, t_ref, t_floor, t_fp, err, events))
             if not big:
-                ok_all &= t_ours <= 1.5 * t_floor and t_fp >= 2.0 * t_ours
+                ok_all &= t_ours <= 1.5 * t_ref and t_ours <= 1.5 * t_floor and t_fp >= 2.0 * t_ours
 
-    print("### (b) particle-filter step (predict + update + forced systematic resampling)\n")
+    print(f"### (b) particle-filter step (predict + update + forced systematic resampling + mean and trace)\n\n"
+          f"{load()}\n")
     print(
-        "| measurement model | N | ours `ParticleFilter` (us) | numpy floor (us) | floor + filterpy resample (us) "
-        "| ours / floor | filterpy / ours | ours <= 1.5x floor | >= 2x vs filterpy |"
+        "| measurement model | N | ours `ParticleFilter` (us) | compiled reference (us) | ours / reference "
+        "| numpy floor (us) | floor + filterpy resample (us) | ours / floor | filterpy / ours "
+        "| ours <= 1.5x reference | ours <= 1.5x floor | >= 2x vs filterpy |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|:---:|:---:|")
-    for heading, n, a, f, p, _err, _ev in rows:
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|:---:|:---:|:---:|")
+    for heading, n, a, r, f, p, _err, _ev in rows:
         model = "anomaly + heading model" if heading else "anomaly"
         small = n < 100_000
+        c0 = verdict(a <= 1.5 * r) if small else "-"
         c1 = verdict(a <= 1.5 * f) if small else "-"
         c2 = verdict(p >= 2.0 * a) if small else "-"
         print(
-            f"| {model} | {n:,} | {a * 1e6:,.1f} | {f * 1e6:,.1f} | {p * 1e6:,.1f} | {a / f:.2f} | {p / a:.1f} "
-            f"| {c1} | {c2} |"
+            f"| {model} | {n:,} | {a * 1e6:,.1f} | {r * 1e6:,.1f} | {a / r:.2f} | {f * 1e6:,.1f} | {p * 1e6:,.1f} "
+            f"| {a / f:.2f} | {p / a:.1f} | {c0} | {c1} | {c2} |"
         )
     print(
-        "\nNotes: ours evaluates the smoothed bicubic spline (the floor a bilinear interpolant), checks every "
-        "particle against the map and its mask and wraps headings; the floor does neither. "
-        "Final |mean(ours) - mean(floor)| per row (m): "
-        + ", ".join(f"{r[5]:.3f}" for r in rows)
-        + f". Filter events of the last run: {rows[-1][6]}.\n"
+        "\nNotes: the reference and the numpy floors are each timed alternating step by step with ours (two "
+        "groups; the floor columns are ours x the ratio measured in their group). "
+        "Ours and the reference evaluate the smoothed bicubic spline (the numpy floor a bilinear "
+        "interpolant); ours also checks its arguments, counts events and wraps headings. "
+        "Final |mean(ours) - mean(reference)| per row (m): "
+        + ", ".join(f"{r[6]:.3f}" for r in rows)
+        + f". Filter events of the last run: {rows[-1][7]}.\n"
     )
     print(f"Targets at N = 1e3 (every measurement model): **{verdict(ok_all)}**\n")
     return ok_all
 
 
+def bench_scale(m: mo.MagneticMap, quick: bool) -> None:
+    veh = mo.Unicycle(speed=0.05, dt=1.0, sigma_xy=0.01, sigma_theta=math.radians(1.0))
+    sigma = 100.0
+    heading = m.has_heading_model
+    threads = numba.config.NUMBA_NUM_THREADS
+    reps = 3 if quick else 5
+    serial, parallel = {}, {}
+
+    def setup(n: int) -> tuple[int, Scenario, ParticleFilter, CompiledRef, CompiledRef]:
+        steps = max(3, min(100, int((1e6 if quick else 3e6) / n)))
+        sc = make_scenario(m, veh, steps, sigma, heading)
+        pf = ParticleFilter(m, veh, n=n, sigma=sigma, rng=0, resample_threshold=1.0, use_heading=heading)
+        return (steps, sc, pf, CompiledRef(m, veh, n, sigma, heading),
+                CompiledRef(m, veh, n, sigma, heading, parallel=True))
+
+    def impl(f: CompiledRef, sc: Scenario) -> tuple[Callable[[], object], Callable[[int], object]]:
+        return (lambda: f.initialize(sc.start), lambda k: f.step(float(sc.omega[k]), float(sc.z[k])))
+
+    sizes = (1_000, 10_000, 100_000, 1_000_000)
+    for n in sizes:
+        steps, sc, pf, ref, _par = setup(n)
+        serial[n] = interleaved_steps({"ours": (lambda pf=pf, sc=sc: pf.initialize(sc.start), _pf_step(pf, sc)),
+                                       "ref": impl(ref, sc)}, steps, reps)
+    # the parallel variant afterwards, alternating with the serial reference in groups of its own: numba's
+    # idle worker threads may spin for a while after a parallel loop and slow whatever runs next
+    for n in sizes:
+        steps, sc, _pf, ref, par = setup(n)
+        parallel[n] = interleaved_steps({"ref": impl(ref, sc), "par": impl(par, sc)}, steps, reps)
+    rows = [(n, serial[n]["ours"], serial[n]["ref"], serial[n]["ref"] * parallel[n]["par"] / parallel[n]["ref"])
+            for n in sizes]
+    print(f"### (c) particle-filter step vs particle count (anomaly{' + heading model' if heading else ''})\n\n"
+          f"{load()}; numba threads {threads}\n")
+    print("| N | ours (ms) | reference (ms) | ours / reference | ours (M particle-steps/s/core) "
+          f"| reference parallel, {threads} threads (ms) | parallel speed-up | parallel (M particle-steps/s/core) |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for n, a, r, p in rows:
+        print(f"| {n:,} | {a * 1e3:,.3f} | {r * 1e3:,.3f} | {a / r:.2f} | {n / a / 1e6:,.1f} | {p * 1e3:,.3f} "
+              f"| {r / p:.2f}x | {n / p / 1e6 / threads:,.1f} |")
+    print("\nThe draws (numpy's `Generator.standard_normal`, 3 per particle) are serial in every column; "
+          "the parallel column spreads the rest of the step over numba's threads (timed alternating with the "
+          "serial reference in a separate group; shown as reference x the measured ratio).\n")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats and steps")
+    ap.add_argument("--no-scale", action="store_true", help="skip the particle-count scale table (c)")
     args = ap.parse_args()
     m, name = load_map()
     print(f"## magopt kernel benchmarks\n\nmap: {name}, {m}  ")
@@ -341,6 +504,8 @@ def main() -> None:
     )
     a = bench_map(m, args.quick)
     b = bench_filter(m, args.quick)
+    if not args.no_scale:
+        bench_scale(m, args.quick)
     print(f"Overall: **{verdict(a and b)}**")
 
 

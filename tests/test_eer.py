@@ -552,3 +552,82 @@ def test_plan_horizon_follows_the_problem(lab):
         plan = pl.plan(np.array([-1.0, 1.0, 0.0]))
         assert plan.omega.shape == (h,) and plan.states.shape == (h + 1, 3)
         assert sum(pl.arc_lengths) == h and max(pl.arc_lengths) - min(pl.arc_lengths) <= 1
+
+
+# ------------------------------------------------------------------------------ compiled map reads (issue 15)
+def _masked_heading_map(smoothing: float = 0.0) -> mo.MagneticMap:
+    x = np.arange(0.0, 4.0001, 0.25)
+    y = np.arange(0.0, 3.0001, 0.25)
+    X, Y = np.meshgrid(x, y)
+    v = 300.0 * np.sin(1.3 * X) * np.cos(0.9 * Y) + 40.0 * X
+    mask = np.ones_like(v, dtype=bool)
+    mask[5:8, 9:12] = False  # a masked patch: its cells read NaN, a point on its edge still inside
+    return mo.MagneticMap.from_grid(x, y, v, heading_cos=20.0 + 5.0 * X, heading_sin=-12.0 + 3.0 * Y, mask=mask,
+                                    smoothing=smoothing)
+
+
+@pytest.mark.parametrize("smoothing", [0.0, 50.0])
+def test_compiled_reads_equal_the_map_face(smoothing):
+    from magopt.estimation.likelihood import cell_reading_std
+    from magopt.guidance.planners.eer._kernels import read_grid, read_units
+
+    m = _masked_heading_map(smoothing)
+    assert m.has_mask and m.has_heading_model
+    rng = np.random.default_rng(3)
+    # a grid belief's cells (two layers with their own offsets and headings), some off the map, some on grid lines
+    xc = np.arange(-0.5, 4.6, 0.25)
+    yc = np.arange(-0.25, 3.3, 0.25)
+    offsets = np.array([[0.0, 0.0], [0.03, -0.11]])
+    headings = np.array([0.3, -2.0])
+    ddx = np.array([[0.25, 0.0], [0.1, -0.2], [0.0, 0.05]])
+    ddy = np.array([[0.0, 0.25], [0.2, 0.1], [-0.3, 0.0]])
+    turn = np.array([0.2, 0.0, -0.2])
+    j, i, k = np.meshgrid(np.arange(yc.size), np.arange(xc.size), np.arange(2), indexing="ij")
+    j, i, k = j.ravel(), i.ravel(), k.ravel()
+    pos0 = np.column_stack([xc[i] + offsets[k, 0], yc[j] + offsets[k, 1]])
+    dx, dy = ddx[:, k], ddy[:, k]
+    xy = np.column_stack([(pos0[None, :, 0] + dx).ravel(), (pos0[None, :, 1] + dy).ravel()])
+    th = (headings[k][None, :] + turn[:, None]).ravel()
+    want_h = m.value(xy, heading=th, outside="nan").reshape(dx.shape)
+    want_s = cell_reading_std(40.0, m.gradient(xy, outside="nan").reshape(*dx.shape, 2), (0.25, 0.2))
+    assert np.isnan(want_h).any() and np.isfinite(want_h).any()
+    h1, s1 = read_units(m, pos0, dx, dy, head0=headings[k], turn=turn, sigma=40.0, cell=(0.25, 0.2))
+    h2, s2 = read_grid(m, xc, yc, offsets, headings, ddx, ddy, (j, i, k), turn=turn, sigma=40.0, cell=(0.25, 0.2))
+    for h, s in ((h1, s1), (h2, s2)):  # the map's own compiled cell polynomials: equal to round-off (NaN alike)
+        np.testing.assert_allclose(h, want_h, rtol=1e-13, atol=1e-12)
+        np.testing.assert_allclose(s, want_s, rtol=1e-13, atol=1e-12)
+    # without the heading model and without widths
+    h3, s3 = read_grid(m, xc, yc, offsets, headings, ddx, ddy, (j, i, k), sigma=40.0)
+    np.testing.assert_allclose(h3, m.value(xy, outside="nan").reshape(dx.shape), rtol=1e-13, atol=1e-12)
+    assert s3 is None
+    # random points through the scattered read
+    p = rng.uniform(-0.5, 4.5, (500, 2))
+    d = rng.normal(0.0, 0.2, (2, 500))
+    hr, _ = read_units(m, p, d, d[::-1])
+    xy2 = np.column_stack([(p[None, :, 0] + d).ravel(), (p[None, :, 1] + d[::-1]).ravel()])
+    np.testing.assert_allclose(hr, m.value(xy2, outside="nan").reshape(d.shape), rtol=1e-13, atol=1e-12)
+
+
+@pytest.mark.parametrize("heading_bins", [None, 4])
+def test_eer_is_the_same_on_a_masked_heading_map_for_grid_and_subcell_reads(heading_bins):
+    # the tensor read (whole cells) against the per-unit read (subcells=1 vs the same cells split in one)
+    m = _masked_heading_map()
+    prob = mo.GuidanceProblem(m, mo.Unicycle(), goal=(3.5, 2.5), w_obs=1.5)
+    bel = _gauss_particles((1.9, 1.4, 0.4), 0.35, n=4000, seed=5, sd_theta=0.3)
+    pl = EERPlanner(prob, belief="grid", window=21, heading_bins=heading_bins)
+    gb = GridBelief.from_particles(bel, 0.25, (21, 21), heading_bins=heading_bins)
+    eer = pl.expected_entropy_reduction(gb)
+    assert np.all(np.isfinite(eer)) and np.all(eer > 0)
+    # the same cells read one unit at a time (read_units) give the same EER to round-off
+    from magopt.guidance.planners.eer import _nodes
+
+    node = pl._node(gb)
+    setup = pl._setup(node, prob.goal_xy, gb)
+    pred = node.predict(setup)
+    jj, ii, kk = pred.extra["j"], pred.extra["i"], pred.extra["k"]
+    pos0 = np.column_stack([node.xc[ii] + node.offsets[kk, 0], node.yc[jj] + node.offsets[kk, 1]])
+    ddx, ddy = setup.arcs.displacement(node.headings)
+    h, sig = setup.read(pos0, node.headings[kk], ddx[:, kk], ddy[:, kk], cell=node.cell)
+    np.testing.assert_array_equal(h, pred.h)
+    np.testing.assert_array_equal(sig, pred.sig)
+    assert isinstance(node, _nodes.GridNode)

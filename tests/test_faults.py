@@ -624,6 +624,20 @@ def test_nan_csv_values_and_the_fill_flag(tmp_path: Path) -> None:
     assert code == 0, err
     m = mo.MagneticMap.load(p, fill="mask")
     assert int((~m.valid).sum()) == 1
+    out = tmp_path / "sweep.nc"
+    sweep = ["sweep", "--map", str(p), "--planners", "goal", "--ratios", "0", "--runs", "1", "--steps", "2",
+             "--particles", "30", "--workers", "0", "--out", str(out)]
+    code, _, err = _cli(sweep)
+    assert code == 2 and "--fill" in err and not out.exists()
+    code, _, err = _cli([*sweep, "--fill", "mask"])
+    assert code == 0, err
+    import xarray as xr
+
+    with xr.open_dataset(out) as ds:
+        assert SweepConfig.from_json(ds.attrs["config"]).fill == "mask"
+    with pytest.raises(InvalidInputError, match="fill must be"):
+        SweepConfig(fill="zero")
+    assert "fill" not in SweepConfig().to_dict()  # unset: old results keep their fingerprint
 
 
 def test_map_info_does_not_build_evaluation_tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

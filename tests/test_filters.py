@@ -454,3 +454,61 @@ def test_bad_map_vehicle_pose_cov_and_controls(wavy: mo.MagneticMap) -> None:
         pf.update(10.0, heading=np.inf)
     with pytest.raises(InvalidInputError, match=r"shape \(10,\)"):
         pf.reweight(np.zeros(3))
+
+
+# ------------------------------------------------------------------ the compiled end of an update
+@pytest.mark.parametrize("threshold", [0.0, 0.5, 1.0])
+def test_resample_step_kernel_is_normalise_resample_and_the_belief_moments(threshold: float) -> None:
+    from magopt.estimation.resample import resample_step_kernel
+
+    rng = np.random.default_rng(5)
+    n = 400
+    p = np.column_stack([rng.normal(1.0, 0.3, n), rng.normal(-2.0, 0.2, n), rng.uniform(-np.pi, np.pi, n)])
+    trig = np.ascontiguousarray(np.column_stack([np.cos(p[:, 2]), np.sin(p[:, 2])]))
+    lw = rng.normal(0.0, 2.0, n)
+    lw[::7] = -np.inf
+    u = 0.37
+    p_out, t_out, lw_out, w, mom = np.empty((n, 3)), np.empty((n, 2)), np.empty(n), np.empty(n), np.empty(12)
+    done = resample_step_kernel(p, trig, lw, u, threshold, p_out, t_out, lw_out, w, mom)
+    want_lw = normalize_log_weights(lw)
+    due = threshold >= 1.0 or effective_sample_size(lw) < threshold * n
+    assert done == int(due)
+    if due:
+        idx = np.empty(n, dtype=np.int64)
+        from magopt.estimation.resample import systematic_kernel
+
+        systematic_kernel(np.exp(want_lw), u, idx)
+        np.testing.assert_array_equal(p_out, p[idx])
+        np.testing.assert_array_equal(t_out, trig[idx])
+        np.testing.assert_array_equal(lw_out, np.full(n, -math.log(n)))
+        ref = ParticleBelief(p[idx])
+    else:
+        np.testing.assert_allclose(lw_out, want_lw, rtol=0, atol=1e-12)
+        ref = ParticleBelief(p, lw)
+    np.testing.assert_allclose(w, ref.weights, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(mom[:3], ref.mean, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(mom[3:].reshape(3, 3), ref.cov, rtol=0, atol=1e-12)
+    # an offset not drawn yet (-1): nothing is written when resampling is due
+    if due:
+        assert resample_step_kernel(p, trig, lw, -1.0, threshold, p_out, t_out, lw_out, w, mom) == 2
+
+
+@pytest.mark.parametrize("threshold", [0.5, 1.0])
+def test_filter_belief_moments_are_the_belief_of_its_particles(wavy_heading: mo.MagneticMap, threshold: float) -> None:
+    pf = ParticleFilter(wavy_heading, mo.Unicycle(), n=800, sigma=40.0, rng=3, resample_threshold=threshold)
+    pf.initialize([3.0, 2.0, 0.5], cov=np.diag([0.3, 0.3, 0.5]))
+    for k in range(6):
+        pf.predict(0.1)
+        pf.update(150.0 + 10.0 * k)
+        b = pf.belief
+        fresh = ParticleBelief(pf.particles, pf.log_weights, cell=b.cell)
+        np.testing.assert_allclose(b.mean, fresh.mean, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b.cov, fresh.cov, rtol=0, atol=1e-12)
+        assert b.cov_trace == pytest.approx(fresh.cov_trace, rel=1e-12)
+        assert b.entropy == pytest.approx(fresh.entropy, rel=1e-12)
+        np.testing.assert_allclose(b.weights, fresh.weights, rtol=0, atol=1e-15)
+    # predict without an update between: the kept heading cosines and sines follow the particles
+    pf.predict(0.3)
+    pf.predict(-0.2)
+    th = pf.particles[:, 2]
+    np.testing.assert_allclose(pf._trig, np.column_stack([np.cos(th), np.sin(th)]), rtol=0, atol=1e-15)

@@ -122,3 +122,38 @@ def test_cell_valid_and_lookup_are_read_only_and_cached():
     np.testing.assert_array_equal(m2.contains(_points(m)), m.contains(_points(m)))
     with pytest.raises(ValueError, match="cell_valid must have shape"):
         CellLookup(m.x, m.y, cv[:-1])
+
+
+@pytest.mark.parametrize("name", sorted(MAPS))
+def test_cell_derivatives_is_eval_point(name):
+    from magopt.maps._bicubic import cell_derivatives
+
+    m = MAPS[name]
+    t = m.table
+    p = _points(m)
+    p = p[m.contains(p)]
+    for a, b in p[:50]:
+        i = locate(t.bx, t.x_lut, t.inv_w[0], t.capped[0], float(a))
+        j = locate(t.by, t.y_lut, t.inv_w[1], t.capped[1], float(b))
+        ihx, ihy = 1.0 / (t.bx[i + 1] - t.bx[i]), 1.0 / (t.by[j + 1] - t.by[j])
+        got = cell_derivatives(t.coef, i, j, (a - t.bx[i]) * ihx, (b - t.by[j]) * ihy, ihx, ihy)
+        assert got == eval_point(*t.arrays, float(a), float(b))
+
+
+def test_table_arrays_are_read_only_and_share_one_locate_specialisation():
+    m = MAPS["regular"]
+    t = m.table
+    for arr in t.arrays:
+        assert not arr.flags.writeable and arr.flags.c_contiguous
+        with pytest.raises(ValueError):
+            arr.flat[0] = 0
+    # and so after a pickle round trip (a sweep's worker processes compile the same signatures)
+    t2 = pickle.loads(pickle.dumps(t))
+    assert all(not arr.flags.writeable for arr in t2.arrays)
+    np.testing.assert_array_equal(t2.coef, t.coef)
+    # the table's axes and the node grid's lookup arrays are the same numba types: one compiled locate serves both
+    import numba
+
+    c = m.cell_lookup
+    assert numba.typeof(t.bx) == numba.typeof(c.x) and numba.typeof(t.x_lut) == numba.typeof(c.x_lut)
+    assert numba.typeof(t.inv_w) == numba.typeof(c.inv_w) and numba.typeof(t.capped) == numba.typeof(c.capped)

@@ -416,3 +416,22 @@ def test_bench_smoke(tmp_path) -> None:  # type: ignore[no-untyped-def]
     assert _crossover(fake, "m") == pytest.approx(4.0)  # log-linear: 1 -> 100 ms crosses 10 ms half-way
     with pytest.raises(InvalidInputError, match="unknown benchmark methods"):
         BenchConfig(methods=("dp-fast",))
+
+
+@pytest.mark.skipif(__import__("shutil").which("gcc") is None and __import__("shutil").which("cc") is None,
+                    reason="no C compiler for CasADi's jit")
+def test_jit_compiled_solver_gives_the_same_plans(lab: mo.MagneticMap) -> None:
+    # a short horizon keeps the compile to seconds; the functions are the same, so are the iterates
+    prob = mo.GuidanceProblem(lab, mo.Unicycle(), goal=(2.0, 2.5), horizon=3, w_obs=1.5)
+    plain = NLPPlanner(prob, init="shift")
+    jit = NLPPlanner(prob, init="shift", ipopt=IpoptOptions(jit=True))
+    assert IpoptOptions(jit=True).casadi_options()["jit"] is True and "jit" not in IpoptOptions().casadi_options()
+    pose = START.copy()
+    for _ in range(3):  # cold, then warm starts
+        a, b = plain.plan(pose), jit.plan(pose)
+        assert a.info["iterations"] == b.info["iterations"] and a.info["warm"] == b.info["warm"]
+        np.testing.assert_allclose(b.omega, a.omega, rtol=0, atol=1e-9)
+        assert b.cost == pytest.approx(a.cost, abs=1e-9)
+        pose = prob.vehicle.step(pose, a.first)[0]
+    with pytest.raises(InvalidInputError, match="jit_flags"):
+        IpoptOptions(jit=True, jit_flags="-O2")  # type: ignore[arg-type]

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from magopt._atomic import check_output
-from magopt.cli._args import add_problem_arguments, floats, names, with_preset
+from magopt.cli._args import add_problem_arguments, fill_policy, floats, names, with_preset
 from magopt.errors import InvalidInputError
 from magopt.experiments.config import PlannerSpec, SweepConfig
 from magopt.experiments.runner import sweep
@@ -55,6 +55,9 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
     ex.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="run on this Dask scheduler")
     p.add_argument("--out", default="results.nc", help="results file (netCDF, default results.nc)")
     p.add_argument("--resume", action="store_true", help="keep the finished runs on disk and run the rest")
+    p.add_argument("--fill", default=None, type=fill_policy, metavar="nearest|mask|NT",
+                   help="NaN/empty node values in a map file: copy the nearest node, mask them (outside the map) "
+                        "or set a value in nT (default: refuse, naming the nodes)")
     p.add_argument("--chunk", type=int, default=16, help="finished runs per part file (default 16)")
     p.add_argument("--planner-option", action="append", default=[], metavar="PLANNER:KEY=VALUE",
                    help="a planner constructor option (VALUE parsed as JSON, else text); repeatable")
@@ -106,7 +109,7 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
         start=start, start_heading_deg=0.0 if heading is None else heading, goal=args.goal,
         p0_std=p0, p0_std_heading_deg=2.0 if p0h is None else p0h,
         actions_deg=None if args.actions is None else tuple(args.actions), metric=args.metric,
-        steps=args.steps, sensor_rate=args.sensor_rate, sensor_rate_high=args.sensor_rate_high,
+        steps=args.steps, sensor_rate=args.sensor_rate, sensor_rate_high=args.sensor_rate_high, fill=args.fill,
     )
 
 

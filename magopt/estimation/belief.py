@@ -173,6 +173,51 @@ class ParticleBelief:
         self._entropy: float | None = None
 
     @classmethod
+    def from_moments(
+        cls,
+        particles: NDArray[np.float64],
+        log_weights: NDArray[np.float64],
+        weights: NDArray[np.float64],
+        mean: NDArray[np.float64],
+        cov: NDArray[np.float64],
+        cell: float | None = None,
+    ) -> ParticleBelief:
+        """Make a belief whose normalised weights and moments a filter has already computed (no checks, no copies).
+
+        For filters on their hot path (the particle filter computes them in its compiled
+        resampling step); the arrays must not be changed afterwards.
+
+        Parameters
+        ----------
+        particles : ndarray, shape (N, 3)
+            The particles, float64.
+        log_weights : ndarray, shape (N,)
+            Their log-weights.
+        weights : ndarray, shape (N,)
+            ``exp(log_weights)`` normalised to sum to 1.
+        mean : ndarray, shape (3,)
+            The weighted mean pose (circular mean heading), as :attr:`mean`.
+        cov : ndarray, shape (3, 3)
+            The weighted pose covariance (heading residuals wrapped), as :attr:`cov`.
+        cell : float, optional
+            Histogram cell side for the entropy, metres.
+
+        Returns
+        -------
+        ParticleBelief
+            The belief, its weights and moments set.
+        """
+        b = cls.__new__(cls)
+        b._particles = particles
+        b._log_weights = log_weights
+        b._cell = cell
+        b._w = weights
+        b._mean = mean
+        b._cov = cov
+        b._entropy = None
+        return b
+
+    @classmethod
     def point(cls, pose: ArrayLike) -> ParticleBelief:
         """Make a belief that is certain of one pose.
 

@@ -110,19 +110,21 @@ from numpy.typing import ArrayLike, NDArray
 from magopt import _validate
 from magopt._resources import check_memory
 from magopt.errors import InvalidInputError, MagoptError, MagoptWarning, OutsideMapError
-from magopt.estimation._particle_kernels import KernelData, predict_kernel, weigh_kernel
+from magopt.estimation import _particle_kernels as pk
 from magopt.estimation.belief import ParticleBelief
 from magopt.estimation.filtering import PAPER_P0, EventLog, FilterEvent, FilterEvents, recovery_covariance
 from magopt.estimation.likelihood import OFF_MAP_POLICIES, FieldPrior, check_map_std
 from magopt.estimation.map_sampling import MIN_ACCEPT, gaussian_in_map, in_support, uniform_in_map
-from magopt.estimation.resample import effective_sample_size, logsumexp, normalize_kernel, systematic_kernel
+from magopt.estimation.resample import effective_sample_size, logsumexp
 from magopt.estimation.vehicle import Unicycle
 from magopt.maps.grid import MagneticMap
 from magopt.rng import RngLike, as_generator
 
 __all__ = ["OFF_MAP_POLICIES", "PAPER_P0", "ParticleFilter"]
 
-_NO_HEADING = np.zeros(1)
+Array = NDArray[np.float64]
+_NO_HEADING = np.zeros((1, 2))
+_NO_TRIG = np.zeros((0, 2))
 _NO_STD = np.zeros((0, 0))
 # issue 13: bytes per particle while a filter runs (poses, weights, resampling and proposal copies), and the
 # count below which a warning says the filter cannot represent its uncertainty
@@ -223,6 +225,8 @@ class ParticleFilter:
         self._std_th = float(std[2])
         self._particles: NDArray[np.float64] | None = None
         self._log_weights: NDArray[np.float64] = np.zeros(0)
+        self._trig: Array | None = None  # [cos, sin] of the headings (N, 2), kept from step to step
+        self._moments: pk.Moments | None = None  # (weights, mean, cov) from the compiled resampling step
         self._belief: ParticleBelief | None = None
         self._log = EventLog()
 
@@ -313,7 +317,12 @@ class ParticleFilter:
         """
         p = self._require()
         if self._belief is None:
-            self._belief = ParticleBelief(p.copy(), self._log_weights.copy(), cell=self._cell)
+            if self._moments is not None:
+                # the filter never changes committed arrays in place, so the belief can share them
+                w, mean, cov = self._moments
+                self._belief = ParticleBelief.from_moments(p, self._log_weights, w, mean, cov, cell=self._cell)
+            else:
+                self._belief = ParticleBelief(p.copy(), self._log_weights.copy(), cell=self._cell)
         return self._belief
 
     @property
@@ -418,19 +427,20 @@ class ParticleFilter:
         v = _validate.nonneg("speed (m/s)", speed, allow_none=True)
         self._log.new_step()
         veh = self._vehicle
-        noise = self._rng.standard_normal((self._n, 3))
-        new = np.empty_like(p)
-        lw = np.empty(self._n)
-        th = p[:, 2]
-        alive = predict_kernel(
-            p, np.cos(th), np.sin(th), noise, self._std_xy, self._std_th, om * veh.dt,
-            (veh.speed if v is None else v) * veh.dt, self._kernel_data.cells, self._log_weights, new, lw,
+        n = self._n
+        noise = self._rng.standard_normal((n, 3))
+        new = np.empty((n, 3))
+        trig = np.empty((n, 2))
+        lw = np.empty(n)
+        alive = pk.predict_kernel(
+            p, _NO_TRIG if self._trig is None else self._trig, noise, self._std_xy, self._std_th, om * veh.dt,
+            (veh.speed if v is None else v) * veh.dt, self._kernel_data.cells, self._log_weights, new, trig, lw,
             self._keep_masked,
         )  # fmt: skip
-        if alive == self._n:
-            self._commit(new, lw)
+        if alive == n:
+            self._commit(new, lw, trig)
         elif alive > 0:
-            self._commit(new, lw - logsumexp(lw))
+            self._commit(new, lw - logsumexp(lw), trig)
         else:
             # every particle left the map: recover around the motion-propagated estimate
             self._log.count("degenerate")
@@ -457,18 +467,17 @@ class ParticleFilter:
         InvalidInputError
             ``z`` is NaN or infinite, or ``heading`` is not a finite number.
         """
-        self._require()
+        parts = self._require()
         zf = _validate.finite("z (the magnetometer reading in nT)", z)
         hd = _validate.finite("heading", heading, allow_none=True)
-
         floored = [0]
 
-        def weigh(parts: NDArray[np.float64], prior: NDArray[np.float64]) -> NDArray[np.float64]:
-            out, floored[0] = self._weigh(zf, hd, parts, prior)
+        def weigh(parts: Array, prior: Array) -> Array:
+            out, floored[0], _ = self._weigh(zf, hd, parts, prior)
             return out
 
-        parts = self._require()
-        self._apply(weigh(parts, self._log_weights), weigh)
+        lw, floored[0], possible = self._weigh(zf, hd, parts, self._log_weights)
+        self._apply(lw, weigh, possible > 0)
         if floored[0]:
             self._log.count("off_map", FilterEvent.OFF_MAP)
 
@@ -505,9 +514,9 @@ class ParticleFilter:
 
     # ------------------------------------------------------------------ internals
     @functools.cached_property
-    def _kernel_data(self) -> KernelData:
+    def _kernel_data(self) -> pk.KernelData:
         """The map's arrays for the compiled kernels (collected on first use)."""
-        return KernelData.of(self._map, self._use_heading)
+        return pk.KernelData.of(self._map, self._use_heading)
 
     @property
     def _keep_masked(self) -> bool:
@@ -524,42 +533,47 @@ class ParticleFilter:
         self._log.reset()
         self._commit(parts, np.full(self._n, -math.log(self._n)))
 
-    def _commit(self, parts: NDArray[np.float64], log_weights: NDArray[np.float64]) -> None:
+    def _commit(self, parts: Array, lw: Array, trig: Array | None = None, moments: pk.Moments | None = None) -> None:
         self._particles = parts
-        self._log_weights = log_weights
+        self._log_weights = lw
+        self._trig = trig
+        self._moments = moments
         self._belief = None
 
-    def _weigh(
-        self, z: float, heading: float | None, parts: NDArray[np.float64], prior: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], int]:
+    def _trig_of(self, parts: Array) -> Array:
+        """``[cos, sin]`` of the headings of ``parts`` (N, 2): kept ones for the committed particles."""
+        return self._trig if parts is self._particles and self._trig is not None else pk.heading_trig(parts)
+
+    def _weigh(self, z: float, heading: float | None, parts: Array, prior: Array) -> tuple[Array, int, int]:
         """Prior log-weights plus the log-likelihood of reading ``z``, and how many particles were in masked cells."""
         kd = self._kernel_data
         a = kd.tables[0]
         if len(kd.tables) == 1:
-            mode, c, s, cth, sth = 0, a, a, _NO_HEADING, _NO_HEADING
+            mode, c, s, trig = 0, a, a, _NO_HEADING
         elif heading is None:
             mode, (c, s) = 1, kd.tables[1:]
-            cth, sth = np.cos(parts[:, 2]), np.sin(parts[:, 2])
+            trig = self._trig_of(parts)
         else:
             mode, (c, s) = 2, kd.tables[1:]
-            cth, sth = np.array([math.cos(heading)]), np.array([math.sin(heading)])
+            trig = np.array([[math.cos(heading), math.sin(heading)]])
         out = np.empty(self._n)
         fp = self.field_prior
         floor = fp.log_likelihood(z, self._sigma) if self._keep_masked else -math.inf
-        floored = weigh_kernel(
-            parts, prior, z, 1.0 / self._sigma, self._log_norm, kd.cells, a, c, s, kd.shared_knots, mode, cth, sth,
+        floored, possible = pk.weigh_kernel(
+            parts, prior, z, 1.0 / self._sigma, self._log_norm, kd.cells, a, c, s, kd.shared_knots, mode, trig,
             out, floor, self._std, fp.var,
         )  # fmt: skip
-        return out, int(floored)
+        return out, floored, possible
 
     def _apply(
         self,
         lw: NDArray[np.float64],
         retry: Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]] | None,
+        possible: bool | None = None,
     ) -> None:
         """Commit new log-weights (recovering if all are ``-inf``) and resample when the ESS is low."""
         parts = self._require()
-        if not bool(np.any(lw > -math.inf)):
+        if not (bool(np.any(lw > -math.inf)) if possible is None else possible):
             self._log.count("degenerate")
             good = ParticleBelief(parts, self._log_weights)
             parts = self._recover(good.mean, good.cov)
@@ -568,15 +582,11 @@ class ParticleFilter:
             if retry is None or not bool(np.any(lw > -math.inf)):
                 self._log.count("dropped_readings")
                 lw = flat
-        w = np.empty(self._n)
-        log_tot, ess = normalize_kernel(lw, w)
-        if self._threshold >= 1.0 or ess < self._threshold * self._n:
-            idx = np.empty(self._n, dtype=np.int64)
-            systematic_kernel(w, float(self._rng.random()), idx)
+        # normalise, resample when the ESS is low, and the belief's moments: one compiled pass
+        parts, lw, trig, moments, done = pk.finish_update(parts, self._trig_of(parts), lw, self._threshold, self._rng)
+        if done:
             self._log.count("resampled", FilterEvent.RESAMPLED)
-            self._commit(parts[idx], np.full(self._n, -math.log(self._n)))
-        else:
-            self._commit(parts, lw - log_tot)
+        self._commit(parts, lw, trig, moments)
 
     def _recover(self, mean: NDArray[np.float64], cov: NDArray[np.float64]) -> NDArray[np.float64]:
         """Re-spread the particles around the last good estimate (the shared recovery rule)."""

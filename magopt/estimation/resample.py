@@ -29,6 +29,7 @@ __all__ = [
     "logsumexp",
     "normalize_kernel",
     "normalize_log_weights",
+    "resample_step_kernel",
     "systematic_kernel",
     "systematic_resample",
 ]
@@ -174,7 +175,7 @@ def _check_log_weights(log_weights: ArrayLike) -> NDArray[np.float64]:
 
 
 @numba.njit(cache=True, nogil=True)
-def normalize_kernel(lw, w):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+def normalize_kernel(lw: NDArray[np.float64], w: NDArray[np.float64]) -> tuple[float, float]:  # pragma: no cover
     """Normalised weights of log-weights, in place; compiled.
 
     Parameters
@@ -206,7 +207,9 @@ def normalize_kernel(lw, w):  # type: ignore[no-untyped-def]  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
-def systematic_kernel(w, u, idx):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+def systematic_kernel(  # pragma: no cover - compiled
+    w: NDArray[np.float64], u: float, idx: NDArray[np.int64]
+) -> NDArray[np.int64]:
     """Systematic resampling indices into ``idx``; compiled (see :func:`systematic_resample`).
 
     Parameters
@@ -241,3 +244,145 @@ def systematic_kernel(w, u, idx):  # type: ignore[no-untyped-def]  # pragma: no 
             c += w[j]
         idx[k] = j
     return idx
+
+
+@numba.njit(cache=True, nogil=True)
+def resample_step_kernel(  # pragma: no cover - compiled
+    p: NDArray[np.float64],
+    trig: NDArray[np.float64],
+    lw: NDArray[np.float64],
+    u: float,
+    threshold: float,
+    p_out: NDArray[np.float64],
+    trig_out: NDArray[np.float64],
+    lw_out: NDArray[np.float64],
+    w: NDArray[np.float64],
+    moments: NDArray[np.float64],
+) -> int:
+    """Finish a particle-filter update, compiled: normalise, resample when needed, moments.
+
+    Normalises the log-weights (:func:`normalize_kernel`); when ``threshold >= 1`` or the
+    effective sample size is below ``threshold * N`` resamples systematically
+    (:func:`systematic_kernel`, copying particles and their heading cosines and sines);
+    then computes the weighted mean pose (circular mean heading) and covariance (heading
+    residuals wrapped to ``[-pi, pi)``) of the resulting particles, as
+    :class:`magopt.estimation.belief.ParticleBelief` does.
+
+    Parameters
+    ----------
+    p : ndarray, shape (N, 3)
+        Particles ``[x, y, theta]``, m and rad.
+    trig : ndarray, shape (N, 2)
+        ``[cos, sin]`` of their headings.
+    lw : ndarray, shape (N,)
+        Log-weights with at least one finite entry.
+    u : float
+        The uniform offset of the systematic resampler, in ``[0, 1)``; negative when not
+        drawn yet (then, if resampling is due, nothing is written and 2 is returned, so a
+        caller draws the offset only when it is used).
+    threshold : float
+        Resample when the effective sample size is below ``threshold * N`` (always when ``>= 1``).
+    p_out, trig_out : ndarray, shape (N, 3), (N, 2)
+        Output: the resampled particles and their ``[cos, sin]`` (untouched without resampling).
+    lw_out : ndarray, shape (N,)
+        Output: normalised log-weights (``-log N`` after resampling).
+    w : ndarray, shape (N,)
+        Output: normalised weights.
+    moments : ndarray, shape (12,)
+        Output: the mean pose (3 entries) and the row-major 3 x 3 covariance.
+
+    Returns
+    -------
+    int
+        1 if the particles were resampled (then ``p_out``, ``trig_out`` hold them), 0 if
+        not, 2 if resampling is due but ``u`` was negative (call again with an offset).
+    """
+    n = lw.shape[0]
+    # normalize_kernel, written out (one compiled function less on a cold start)
+    mx = -np.inf
+    for k in range(n):
+        if lw[k] > mx:
+            mx = lw[k]
+    tot = 0.0
+    for k in range(n):
+        e = np.exp(lw[k] - mx)
+        w[k] = e
+        tot += e
+    s2 = 0.0
+    for k in range(n):
+        w[k] /= tot
+        s2 += w[k] * w[k]
+    log_tot = mx + np.log(tot)
+    ess = 1.0 / s2
+    resampled = threshold >= 1.0 or ess < threshold * n
+    if resampled and u < 0.0:
+        return 2
+    if resampled:
+        # systematic pointers (u + k) / n on the cumulative normalised weights (see systematic_kernel)
+        total = 0.0
+        last = 0
+        for j in range(n):
+            total += w[j]
+            if w[j] > 0.0:
+                last = j
+        j = 0
+        c = w[0]
+        for k in range(n):
+            pos = (u + k) / n * total
+            while c <= pos and j < last:
+                j += 1
+                c += w[j]
+            p_out[k, 0] = p[j, 0]
+            p_out[k, 1] = p[j, 1]
+            p_out[k, 2] = p[j, 2]
+            trig_out[k, 0] = trig[j, 0]
+            trig_out[k, 1] = trig[j, 1]
+        flat = -np.log(n)
+        for k in range(n):
+            w[k] = 1.0 / n
+            lw_out[k] = flat
+        q = p_out
+        tq = trig_out
+    else:
+        for k in range(n):
+            lw_out[k] = lw[k] - log_tot
+        q = p
+        tq = trig
+    mx = 0.0
+    my = 0.0
+    sc = 0.0
+    ss = 0.0
+    for k in range(n):
+        mx += w[k] * q[k, 0]
+        my += w[k] * q[k, 1]
+        sc += w[k] * tq[k, 0]
+        ss += w[k] * tq[k, 1]
+    mt = np.arctan2(ss, sc)
+    two_pi = 2.0 * np.pi
+    cxx = cxy = cxt = cyy = cyt = ctt = 0.0
+    for k in range(n):
+        dx = q[k, 0] - mx
+        dy = q[k, 1] - my
+        dt = q[k, 2] - mt
+        if dt < -np.pi or dt >= np.pi:
+            dt = (dt + np.pi) % two_pi - np.pi
+        wk = w[k]
+        cxx += wk * dx * dx
+        cxy += wk * dx * dy
+        cxt += wk * dx * dt
+        cyy += wk * dy * dy
+        cyt += wk * dy * dt
+        ctt += wk * dt * dt
+    moments[0] = mx
+    moments[1] = my
+    moments[2] = mt
+    moments[3] = cxx
+    moments[4] = cxy
+    moments[5] = cxt
+    moments[6] = cxy
+    moments[7] = cyy
+    moments[8] = cyt
+    moments[9] = cxt
+    moments[10] = cyt
+    moments[11] = ctt
+    return 1 if resampled else 0

@@ -133,7 +133,10 @@ def _pair(name: str, value: Any, n: int, *, positive: bool = False) -> tuple[flo
 
 
 #: Fields added after results files existed: left out of :meth:`SweepConfig.to_dict` while unset.
-_LATER_FIELDS = frozenset({"sensor_rate", "sensor_rate_high"})
+_LATER_FIELDS = frozenset({"sensor_rate", "sensor_rate_high", "fill"})
+
+#: Words of the ``fill`` policy for NaN nodes of a map file (:meth:`~magopt.maps.grid.MagneticMap.load`).
+_FILL_WORDS = ("nearest", "mask")
 
 
 @dataclass(frozen=True)
@@ -194,6 +197,10 @@ class SweepConfig:
     sensor_rate, sensor_rate_high : float, optional
         Magnetometer reading rate and the adaptive faster rate, Hz
         (:class:`~magopt.sim.scenario.Scenario`); default a reading every step, no adaptive rate.
+    fill : {None, "nearest", "mask"} or float, optional
+        Policy for NaN or empty nodes of the map files (``MagneticMap.load``'s ``fill``: copy the
+        nearest node, mask them, or set this value in nT); default None refuses such files,
+        naming the nodes. Built-in maps have none.
     """
 
     maps: tuple[str, ...] = ("lab",)
@@ -219,6 +226,7 @@ class SweepConfig:
     steps: int | None = None
     sensor_rate: float | None = None
     sensor_rate_high: float | None = None
+    fill: str | float | None = None
 
     def __post_init__(self) -> None:
         set_ = functools.partial(object.__setattr__, self)
@@ -272,6 +280,10 @@ class SweepConfig:
         set_("steps", chk.integer("steps", self.steps, 1, allow_none=True))
         set_("sensor_rate", chk.positive("sensor_rate (Hz)", self.sensor_rate, allow_none=True))
         set_("sensor_rate_high", chk.positive("sensor_rate_high (Hz)", self.sensor_rate_high, allow_none=True))
+        if self.fill is not None and not (isinstance(self.fill, str) and self.fill in _FILL_WORDS):
+            if isinstance(self.fill, str):
+                raise InvalidInputError(f"fill must be None, 'nearest', 'mask' or a number of nT, got {self.fill!r}")
+            set_("fill", chk.finite("fill (nT)", self.fill))
 
     # ------------------------------------------------------------------ views
     @property
@@ -378,8 +390,14 @@ class SweepConfig:
         Scenario
             The shared settings in SI units, ``w_obs = ratio * w_goal``.
         """
+        where: Any = source
+        if self.fill is not None:
+            from magopt.maps.catalog import names, resolve
+
+            if source not in names():  # built-in maps have no NaN nodes and keep their standard mission
+                where = resolve(source, fill=self.fill)
         return Scenario.from_map(
-            source,
+            where,
             start=None if self.start is None else (*self.start, math.radians(self.start_heading_deg)),
             goal=self.goal, w_goal=self.w_goal, w_obs=ratio * self.w_goal, horizon=self.horizon,
             metric=self.metric, sigma=self.sigma, speed=self.speed, dt=self.dt, sigma_xy=self.sigma_xy,

@@ -58,6 +58,7 @@ __all__ = [
     "metric_constants",
     "metric_id",
     "metric_kernel",
+    "metric_order_kernel",
     "metric_value",
     "regularization",
     "trace_inverse",
@@ -243,6 +244,42 @@ _numpy_metric = _bind(_grammian_metric, log=np.log, sqrt=np.sqrt)
 metric_kernel = numba.njit(cache=True, nogil=True, inline="always")(
     _bind(_grammian_metric, log=math.log, sqrt=math.sqrt, trace_inverse=trace_inverse_kernel)
 )
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def metric_order_kernel(  # pragma: no cover - compiled
+    a: float, b: float, d: float, mid: int, eps: float, delta2: float, smooth: float
+) -> float:
+    """Order key of Grammian metric ``mid``: the metric is a strictly decreasing function of it (compiled).
+
+    Comparing candidates by this key ranks them as :data:`metric_kernel` does, without its
+    transcendental function: ``det + eps`` for ``"inv_det"`` (``1 / key``) and
+    ``"neg_logdet"`` (``-log key``), ``lambda_min + delta2`` for ``"min_eig"``
+    (``-log key``, the smoothed ``lambda_min`` of the formula), minus the metric for
+    ``"trace_inv"`` (no transcendental function to spare). A compiled search can pick the
+    best of sibling leaves by the key and evaluate the metric once. ``tests/test_objectives.py``
+    holds the key and the formula in the same order.
+
+    Parameters
+    ----------
+    a, b, d : float
+        The Grammian ``[[a, b], [b, d]]``, (nT/m)^2.
+    mid : int
+        :func:`metric_id` of the metric.
+    eps, delta2, smooth : float
+        The regularisation and :func:`metric_constants` of it.
+
+    Returns
+    -------
+    float
+        The key (larger is more informative).
+    """
+    if mid == 0 or mid == 1:
+        return a * d - b * b + eps
+    if mid == 2:
+        return -trace_inverse_kernel(a + delta2, b, d + delta2)  # type: ignore[no-any-return]
+    hm = 0.5 * (a - d)
+    return 0.5 * (a + d) - math.sqrt(hm * hm + b * b + smooth) + delta2
 
 
 def metric_value(G: ArrayLike, name: str, eps: float) -> NDArray[np.float64]:

@@ -21,7 +21,7 @@ from other numba kernels with the arrays of :attr:`BicubicTable.arrays`, and
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
@@ -40,9 +40,18 @@ from magopt.maps._cells import (
 if TYPE_CHECKING:
     from scipy.interpolate import RectBivariateSpline
 
+# The polynomial kernels may fuse a multiply and an add (one rounding instead of two: an FMA is
+# as accurate or better); no other fast-math licence, so NaN, inf and signed zeros behave as in
+# numpy. Measured on the lab map at 1e5 points: v+g+H 30 -> 20 ns per point.
+_FMA = {"contract"}
+
+_ARRAYS = ("bx", "by", "coef", "tx", "ty", "c", "x_lut", "y_lut", "inv_w", "capped")
+_INT_ARRAYS = ("x_lut", "y_lut", "capped")
+
 __all__ = [
     "BicubicTable",
     "CellLookup",
+    "cell_derivatives",
     "cell_value",
     "eval_point",
     "fit_spline",
@@ -105,6 +114,22 @@ class BicubicTable:
         object.__setattr__(self, "y_lut", ly)
         object.__setattr__(self, "inv_w", np.array([iwx, iwy]))
         object.__setattr__(self, "capped", np.array([int(cx), int(cy)], dtype=np.int64))
+        self._freeze()
+
+    def _freeze(self) -> None:
+        # contiguous and read-only, like CellLookup's arrays: numba then compiles the shared
+        # kernels (locate, ...) once for both (a read-only array is a different numba type)
+        for name in _ARRAYS:
+            arr = np.ascontiguousarray(getattr(self, name), dtype=np.int64 if name in _INT_ARRAYS else np.float64)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # unpickled arrays come back writable (a sweep's worker processes): freeze them again, so
+        # every process compiles (and finds in the cache) the same kernel signatures
+        for name, val in state.items():
+            object.__setattr__(self, name, val)
+        self._freeze()
 
     @property
     def arrays(
@@ -145,18 +170,14 @@ class BicubicTable:
         hess : ndarray, shape (N, 2, 2)
             Second derivatives; of shape ``(0, 2, 2)`` if ``order < 2``.
         """
-        px = np.asarray(px, dtype=np.float64)
-        py = np.asarray(py, dtype=np.float64)
+        # contiguous float64 columns and an int order: one compiled signature per run
+        px = np.ascontiguousarray(px, dtype=np.float64)
+        py = np.ascontiguousarray(py, dtype=np.float64)
         n = px.shape[0]
         value = np.empty(n)
         grad = np.empty((n if order >= 1 else 0, 2))
         hess = np.empty((n if order >= 2 else 0, 2, 2))
-        if self.capped.any():
-            _kernel_any(*self.arrays, px, py, order, value, grad, hess)
-        else:
-            _kernel_lut(
-                self.bx, self.by, self.x_lut, self.y_lut, self.inv_w, self.coef, px, py, order, value, grad, hess
-            )
+        _kernel(*self.arrays, px, py, int(order), value, grad, hess)
         return value, grad, hess
 
 
@@ -266,21 +287,41 @@ def table_from_spline(spline: RectBivariateSpline, offset: float = 0.0) -> Bicub
     return BicubicTable(bx=bx, by=by, coef=coef, tx=tx, ty=ty, c=c + offset, offset=float(offset))
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _cell(c, u, v, ihx, ihy):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    # value, d/dx, d/dy, d2/dx2, d2/dxdy, d2/dy2 of the cell polynomial c[a, b] u^a v^b
-    q0 = ((c[0, 3] * v + c[0, 2]) * v + c[0, 1]) * v + c[0, 0]
-    q1 = ((c[1, 3] * v + c[1, 2]) * v + c[1, 1]) * v + c[1, 0]
-    q2 = ((c[2, 3] * v + c[2, 2]) * v + c[2, 1]) * v + c[2, 0]
-    q3 = ((c[3, 3] * v + c[3, 2]) * v + c[3, 1]) * v + c[3, 0]
-    r0 = (3.0 * c[0, 3] * v + 2.0 * c[0, 2]) * v + c[0, 1]
-    r1 = (3.0 * c[1, 3] * v + 2.0 * c[1, 2]) * v + c[1, 1]
-    r2 = (3.0 * c[2, 3] * v + 2.0 * c[2, 2]) * v + c[2, 1]
-    r3 = (3.0 * c[3, 3] * v + 2.0 * c[3, 2]) * v + c[3, 1]
-    s0 = 6.0 * c[0, 3] * v + 2.0 * c[0, 2]
-    s1 = 6.0 * c[1, 3] * v + 2.0 * c[1, 2]
-    s2 = 6.0 * c[2, 3] * v + 2.0 * c[2, 2]
-    s3 = 6.0 * c[3, 3] * v + 2.0 * c[3, 2]
+@numba.njit(cache=True, nogil=True, fastmath=_FMA)
+def cell_derivatives(  # pragma: no cover - compiled
+    c: NDArray[np.float64], i: int, j: int, u: float, v: float, ihx: float, ihy: float
+) -> tuple[float, float, float, float, float, float]:
+    """Value, gradient and Hessian of one cell polynomial (compiled; :func:`cell_value` with derivatives).
+
+    Parameters
+    ----------
+    c : ndarray, shape (ncx, ncy, 4, 4)
+        ``BicubicTable.coef`` (indexed here, not sliced by the caller: a ``c[i, j]`` view
+        built per point costs more than the polynomial).
+    i, j : int
+        The cell (from :func:`locate` on each axis).
+    u, v : float
+        Local coordinates in the cell (see :func:`cell_value`).
+    ihx, ihy : float
+        Inverse cell widths ``1 / (bx[i + 1] - bx[i])`` and ``1 / (by[j + 1] - by[j])``, 1/m.
+
+    Returns
+    -------
+    tuple of float
+        ``(h, hx, hy, hxx, hxy, hyy)``: derivatives in metres.
+    """
+    q0 = ((c[i, j, 0, 3] * v + c[i, j, 0, 2]) * v + c[i, j, 0, 1]) * v + c[i, j, 0, 0]
+    q1 = ((c[i, j, 1, 3] * v + c[i, j, 1, 2]) * v + c[i, j, 1, 1]) * v + c[i, j, 1, 0]
+    q2 = ((c[i, j, 2, 3] * v + c[i, j, 2, 2]) * v + c[i, j, 2, 1]) * v + c[i, j, 2, 0]
+    q3 = ((c[i, j, 3, 3] * v + c[i, j, 3, 2]) * v + c[i, j, 3, 1]) * v + c[i, j, 3, 0]
+    r0 = (3.0 * c[i, j, 0, 3] * v + 2.0 * c[i, j, 0, 2]) * v + c[i, j, 0, 1]
+    r1 = (3.0 * c[i, j, 1, 3] * v + 2.0 * c[i, j, 1, 2]) * v + c[i, j, 1, 1]
+    r2 = (3.0 * c[i, j, 2, 3] * v + 2.0 * c[i, j, 2, 2]) * v + c[i, j, 2, 1]
+    r3 = (3.0 * c[i, j, 3, 3] * v + 2.0 * c[i, j, 3, 2]) * v + c[i, j, 3, 1]
+    s0 = 6.0 * c[i, j, 0, 3] * v + 2.0 * c[i, j, 0, 2]
+    s1 = 6.0 * c[i, j, 1, 3] * v + 2.0 * c[i, j, 1, 2]
+    s2 = 6.0 * c[i, j, 2, 3] * v + 2.0 * c[i, j, 2, 2]
+    s3 = 6.0 * c[i, j, 3, 3] * v + 2.0 * c[i, j, 3, 2]
     h = ((q3 * u + q2) * u + q1) * u + q0
     hx = ((3.0 * q3 * u + 2.0 * q2) * u + q1) * ihx
     hy = (((r3 * u + r2) * u + r1) * u + r0) * ihy
@@ -291,7 +332,17 @@ def _cell(c, u, v, ihx, ihy):  # type: ignore[no-untyped-def]  # pragma: no cove
 
 
 @numba.njit(cache=True, nogil=True)
-def eval_point(bx, by, x_lut, y_lut, inv_w, capped, coef, px, py):  # type: ignore[no-untyped-def]  # pragma: no cover
+def eval_point(  # pragma: no cover - compiled
+    bx: NDArray[np.float64],
+    by: NDArray[np.float64],
+    x_lut: NDArray[np.int64],
+    y_lut: NDArray[np.int64],
+    inv_w: NDArray[np.float64],
+    capped: NDArray[np.int64],
+    coef: NDArray[np.float64],
+    px: float,
+    py: float,
+) -> tuple[float, float, float, float, float, float]:
     """Value, gradient and Hessian of a :class:`BicubicTable` at one point (compiled).
 
     Parameters
@@ -311,11 +362,11 @@ def eval_point(bx, by, x_lut, y_lut, inv_w, capped, coef, px, py):  # type: igno
     j = locate(by, y_lut, inv_w[1], capped[1], py)
     ihx = 1.0 / (bx[i + 1] - bx[i])
     ihy = 1.0 / (by[j + 1] - by[j])
-    return _cell(coef[i, j], (px - bx[i]) * ihx, (py - by[j]) * ihy, ihx, ihy)
+    return cell_derivatives(coef, i, j, (px - bx[i]) * ihx, (py - by[j]) * ihy, ihx, ihy)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def cell_value(coef, i, j, u, v):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+@numba.njit(cache=True, nogil=True, fastmath=_FMA)
+def cell_value(coef: NDArray[np.float64], i: int, j: int, u: float, v: float) -> float:  # pragma: no cover
     """Value of one cell polynomial ``sum coef[i, j, a, b] u**a v**b`` (compiled; no derivatives).
 
     The cell is indexed here rather than sliced by the caller: a ``coef[i, j]``
@@ -344,7 +395,17 @@ def cell_value(coef, i, j, u, v):  # type: ignore[no-untyped-def]  # pragma: no 
 
 
 @numba.njit(cache=True, nogil=True)
-def value_point(bx, by, x_lut, y_lut, inv_w, capped, coef, px, py):  # type: ignore[no-untyped-def]  # pragma: no cover
+def value_point(  # pragma: no cover - compiled
+    bx: NDArray[np.float64],
+    by: NDArray[np.float64],
+    x_lut: NDArray[np.int64],
+    y_lut: NDArray[np.int64],
+    inv_w: NDArray[np.float64],
+    capped: NDArray[np.int64],
+    coef: NDArray[np.float64],
+    px: float,
+    py: float,
+) -> float:
     """Value of a :class:`BicubicTable` at one point (compiled; :func:`eval_point` without derivatives).
 
     Parameters
@@ -365,39 +426,25 @@ def value_point(bx, by, x_lut, y_lut, inv_w, capped, coef, px, py):  # type: ign
     return cell_value(coef, i, j, (px - bx[i]) / (bx[i + 1] - bx[i]), (py - by[j]) / (by[j + 1] - by[j]))
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _store(coef, i, j, u, v, ihx, ihy, order, k, value, grad, hess):  # type: ignore[no-untyped-def]  # pragma: no cover
-    if order == 0:  # values only: skip the derivative terms
-        value[k] = cell_value(coef, i, j, u, v)
-        return
-    h, hx, hy, hxx, hxy, hyy = _cell(coef[i, j], u, v, ihx, ihy)
-    value[k] = h
-    grad[k, 0] = hx
-    grad[k, 1] = hy
-    if order >= 2:
-        hess[k, 0, 0] = hxx
-        hess[k, 0, 1] = hxy
-        hess[k, 1, 0] = hxy
-        hess[k, 1, 1] = hyy
-
-
-@numba.njit(cache=True, nogil=True)
-def _kernel_lut(bx, by, x_lut, y_lut, inv_w, coef, px, py, order, value, grad, hess):  # type: ignore[no-untyped-def]  # pragma: no cover
-    # both axes use their lookup table (kept free of the binary-search branch: ~4x faster)
-    iwx = inv_w[0]
-    iwy = inv_w[1]
-    for k in range(px.shape[0]):
-        x = px[k]
-        y = py[k]
-        i = locate_lut(bx, x_lut, iwx, x)
-        j = locate_lut(by, y_lut, iwy, y)
-        ihx = 1.0 / (bx[i + 1] - bx[i])
-        ihy = 1.0 / (by[j + 1] - by[j])
-        _store(coef, i, j, (x - bx[i]) * ihx, (y - by[j]) * ihy, ihx, ihy, order, k, value, grad, hess)
-
-
-@numba.njit(cache=True, nogil=True)
-def _kernel_any(bx, by, x_lut, y_lut, inv_w, capped, coef, px, py, order, value, grad, hess):  # type: ignore[no-untyped-def]  # pragma: no cover
+@numba.njit(cache=True, nogil=True, fastmath=_FMA)
+def _kernel(  # pragma: no cover - compiled
+    bx: NDArray[np.float64],
+    by: NDArray[np.float64],
+    x_lut: NDArray[np.int64],
+    y_lut: NDArray[np.int64],
+    inv_w: NDArray[np.float64],
+    capped: NDArray[np.int64],
+    coef: NDArray[np.float64],
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    order: int,
+    value: NDArray[np.float64],
+    grad: NDArray[np.float64],
+    hess: NDArray[np.float64],
+) -> None:
+    # One compiled loop for every order and both cell searches (one compile per run): the
+    # switches are loop invariants, so their branches are predicted; the lookup-table search
+    # is branch-free (the binary search only on axes whose cells are too unequal for a table)
     iwx = inv_w[0]
     iwy = inv_w[1]
     cx = capped[0]
@@ -409,5 +456,17 @@ def _kernel_any(bx, by, x_lut, y_lut, inv_w, capped, coef, px, py, order, value,
         j = locate_search(by, y) if cy else locate_lut(by, y_lut, iwy, y)
         ihx = 1.0 / (bx[i + 1] - bx[i])
         ihy = 1.0 / (by[j + 1] - by[j])
-        _store(coef, i, j, (x - bx[i]) * ihx, (y - by[j]) * ihy, ihx, ihy, order, k, value, grad, hess)
-
+        u = (x - bx[i]) * ihx
+        v = (y - by[j]) * ihy
+        if order == 0:  # values only: skip the derivative terms
+            value[k] = cell_value(coef, i, j, u, v)
+            continue
+        h, hx, hy, hxx, hxy, hyy = cell_derivatives(coef, i, j, u, v, ihx, ihy)
+        value[k] = h
+        grad[k, 0] = hx
+        grad[k, 1] = hy
+        if order >= 2:
+            hess[k, 0, 0] = hxx
+            hess[k, 0, 1] = hxy
+            hess[k, 1, 0] = hxy
+            hess[k, 1, 1] = hyy

@@ -93,25 +93,59 @@ def locate_cells(breaks: ArrayLike, values: ArrayLike) -> NDArray[np.int64]:
     return np.clip(i, 0, b.size - 2).astype(np.int64)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def locate_lut(b, lut, inv_w, p):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    """:func:`locate` with the lookup table (compiled; no binary-search branch, for hot loops)."""
+@numba.njit(cache=True, nogil=True)
+def locate_lut(  # pragma: no cover - compiled
+    b: NDArray[np.float64], lut: NDArray[np.int64], inv_w: float, p: float
+) -> int:
+    """:func:`locate` with the lookup table (compiled; no binary-search branch, for hot loops).
+
+    Parameters
+    ----------
+    b : ndarray, shape (ncell + 1,)
+        Strictly increasing break points.
+    lut : ndarray of int64, shape (nbins,)
+        Cell at the start of each lookup bin.
+    inv_w : float
+        Inverse bin width, 1/m.
+    p : float
+        Coordinate, metres.
+
+    Returns
+    -------
+    int
+        Cell index in ``[0, ncell - 1]``.
+    """
+    # (conditional expressions and np.intp rather than min, max and int: each of those builtins
+    # is one more function for numba to compile on a cold start)
     last = b.shape[0] - 2
     nbins = lut.shape[0]
     t = (p - b[0]) * inv_w
-    k = int(t) if t > 0.0 else 0
-    k = min(k, nbins - 1)
+    k = np.intp(t) if t > 0.0 else 0
+    k = k if k < nbins - 1 else nbins - 1
     i = lut[k]
     # one branch-free step each way finishes the search (see _lookup)
     i -= p < b[i]
-    i = max(i, 0)
+    i = i if i > 0 else 0
     i += p >= b[i + 1]
-    return min(i, last)
+    return i if i < last else last
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def locate_search(b, p):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    """:func:`locate` by binary search (compiled)."""
+@numba.njit(cache=True, nogil=True)
+def locate_search(b: NDArray[np.float64], p: float) -> int:  # pragma: no cover - compiled
+    """:func:`locate` by binary search (compiled).
+
+    Parameters
+    ----------
+    b : ndarray, shape (ncell + 1,)
+        Strictly increasing break points.
+    p : float
+        Coordinate, metres.
+
+    Returns
+    -------
+    int
+        Cell index in ``[0, ncell - 1]``.
+    """
     lo = 0
     hi = b.shape[0] - 2
     while lo < hi:
@@ -123,7 +157,7 @@ def locate_search(b, p):  # type: ignore[no-untyped-def]  # pragma: no cover - c
     return lo
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def locate(  # pragma: no cover - compiled
     b: NDArray[np.float64], lut: NDArray[np.int64], inv_w: float, capped: int, p: float
 ) -> int:
@@ -248,7 +282,18 @@ class CellLookup:
 
 
 @numba.njit(cache=True, nogil=True)
-def in_valid_cell(x, y, x_lut, y_lut, inv_w, capped, cell_valid, masked, px, py):  # type: ignore[no-untyped-def]  # pragma: no cover
+def in_valid_cell(  # pragma: no cover - compiled
+    x: NDArray[np.float64],
+    y: NDArray[np.float64],
+    x_lut: NDArray[np.int64],
+    y_lut: NDArray[np.int64],
+    inv_w: NDArray[np.float64],
+    capped: NDArray[np.int64],
+    cell_valid: NDArray[np.bool_],
+    masked: bool,
+    px: float,
+    py: float,
+) -> bool:
     """Whether a point is inside the map: ``MagneticMap.contains`` for one point (compiled).
 
     Parameters
@@ -280,6 +325,18 @@ def in_valid_cell(x, y, x_lut, y_lut, inv_w, capped, cell_valid, masked, px, py)
 
 
 @numba.njit(cache=True, nogil=True)
-def _contains_kernel(x, y, x_lut, y_lut, inv_w, capped, cell_valid, masked, px, py, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+def _contains_kernel(  # pragma: no cover - compiled
+    x: NDArray[np.float64],
+    y: NDArray[np.float64],
+    x_lut: NDArray[np.int64],
+    y_lut: NDArray[np.int64],
+    inv_w: NDArray[np.float64],
+    capped: NDArray[np.int64],
+    cell_valid: NDArray[np.bool_],
+    masked: bool,
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    out: NDArray[np.bool_],
+) -> None:
     for k in range(px.shape[0]):
         out[k] = in_valid_cell(x, y, x_lut, y_lut, inv_w, capped, cell_valid, masked, px[k], py[k])

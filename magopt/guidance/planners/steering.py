@@ -38,7 +38,9 @@ __all__ = ["heading_error", "map_centre", "nearest_to_centre", "pursuit", "turn_
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def unicycle_step(x, y, theta, omega, speed, dt):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+def unicycle_step(  # pragma: no cover - compiled
+    x: float, y: float, theta: float, omega: float, speed: float, dt: float
+) -> tuple[float, float, float]:
     """One noise-free unicycle step (compiled; the arithmetic of :meth:`Unicycle.step`).
 
     Parameters

@@ -24,6 +24,12 @@ Searches (all exact):
   spot), where it can approach the full tree.
 * ``"auto"`` (default) — ``"full"`` up to 5^6 leaves, else ``"pruned"``.
 
+Both searches run in compiled kernels: :mod:`~magopt.guidance.planners.dp.fast`
+(one variant per metric, for the default options: planning from the mean,
+normalised cost, unmasked map) and :mod:`~magopt.guidance.planners.dp.kernel`
+(every option). ``benchmarks/dp.py`` times ``plan()`` against a plain numba
+depth-first search of the same tree and a naive recursion.
+
 The ``"fisher"`` metric, whose value belongs to the whole path, is carried
 along the tree as accumulated information per node; its pruning bound adds, for
 every remaining reading, the largest ``|grad h|^2 / sigma^2`` in the reachable

@@ -1,7 +1,9 @@
-"""The compiled exact search of the DP planner (depth first, optional branch and bound).
+"""The general compiled exact search of the DP planner (depth first, optional branch and bound).
 
 One kernel, :func:`search`, serves both searches of
-:class:`~magopt.guidance.planners.dp.DPPlanner` (see the package notes). It
+:class:`~magopt.guidance.planners.dp.DPPlanner` with every option (belief
+tracks, ``"fisher"``, raw costs, masked maps, ...); the default options take
+the specialised variants of :mod:`magopt.guidance.planners.dp.fast`. It
 uses the shared compiled pieces: the map's bicubic evaluation and cell
 locator (:mod:`magopt.maps._bicubic`), the map's inside rule
 (``in_valid_cell``, :meth:`MagneticMap.contains` for one point), the metric
@@ -12,9 +14,11 @@ formula (:data:`magopt.guidance.metrics.metric_kernel`) and the unicycle step
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
+from numpy.typing import NDArray
 
 from magopt.guidance.metrics import metric_kernel, trace_inverse_kernel
 from magopt.guidance.planners.steering import unicycle_step
@@ -22,22 +26,84 @@ from magopt.maps._bicubic import eval_point, in_valid_cell, locate
 
 __all__ = ["search"]
 
+_F = NDArray[np.float64]
+
 
 @numba.njit(cache=True, nogil=True)
-def search(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    tab,
-    fb, gb, lookup,
-    starts, weights, actions, speed, dt, horizon,
-    goal, normalize, ell, tiny,
-    mid, eps, delta2, smooth, order, center, scale, gw, iw, w_obs, gsuf, goal_uniform,
-    pruned, rem_info, squash, local_lb,
-    fisher, sig2inv, pinv, hfac, g2max,
-):
-    """Depth-first exact search; returns (best_idx, best_cost, best_goal, best_obs, nodes, leaves).
+def search(  # pragma: no cover - compiled
+    tab: tuple[Any, ...],
+    fb: _F, gb: _F, lookup: tuple[Any, ...],
+    starts: _F, weights: _F, actions: _F, speed: float, dt: float, horizon: int,
+    goal: _F, normalize: bool, ell: float, tiny: float,
+    mid: int, eps: float, delta2: float, smooth: float, order: int, center: float, scale: float,
+    gw: _F, iw: _F, w_obs: float, gsuf: _F, goal_uniform: bool,
+    pruned: bool, rem_info: _F, squash: bool, local_lb: _F,
+    fisher: bool, sig2inv: float, pinv: float, hfac: float, g2max: float,
+) -> tuple[NDArray[np.int64], float, float, float, int, int]:
+    """Depth-first exact search over every option of the planner (compiled).
 
-    ``gw[k]``, ``iw[k]`` weigh the goal and information terms of stage ``k + 1``
-    (:meth:`GuidanceProblem.stage_weights`); ``gsuf[k]`` is ``sum(gw[k:])``, and
-    with ``goal_uniform`` every stage after the first has the weight ``gw[H - 1]``.
+    Parameters
+    ----------
+    tab : tuple of ndarray
+        :attr:`BicubicTable.arrays` of the map.
+    fb, gb : ndarray, shape (4,)
+        Inner bounds (feasible positions) and grid bounds (evaluation clamp), ``[x0, x1, y0, y1]`` m.
+    lookup : tuple
+        :attr:`CellLookup.arrays` of the map (the inside rule where it has masked cells).
+    starts : ndarray, shape (T, 3)
+        Start poses of the belief tracks, m and rad.
+    weights : ndarray, shape (T,)
+        Track weights (0: feasibility only).
+    actions : ndarray, shape (n_a,)
+        Yaw rates, rad/s.
+    speed, dt : float
+        Speed (m/s) and step (s).
+    horizon : int
+        ``H``, steps.
+    goal : ndarray, shape (2,)
+        Goal, m.
+    normalize : bool
+        Normalised (progress) or raw (squared distance) goal term.
+    ell, tiny : float
+        Step length (m) and distance smoothing (m^2).
+    mid : int
+        :func:`~magopt.guidance.metrics.metric_id` (-1 for ``"fisher"``).
+    eps, delta2, smooth : float
+        The metric's regularisation and constants.
+    order : int
+        Lie-derivative order (1 or 2).
+    center, scale : float
+        Standardisation of the metric.
+    gw, iw : ndarray, shape (H,)
+        Weights of the goal and information terms of stage ``k + 1``
+        (:meth:`GuidanceProblem.stage_weights`).
+    w_obs : float
+        Information weight.
+    gsuf : ndarray, shape (H + 1,)
+        ``sum(gw[k:])``.
+    goal_uniform : bool
+        Every stage after the first has the weight ``gw[H - 1]``.
+    pruned : bool
+        Branch and bound instead of the exhaustive tree.
+    rem_info : ndarray, shape (H + 1,)
+        Lower bounds of the remaining information term after depth k.
+    squash : bool
+        ``tanh`` of the standardised information term.
+    local_lb : ndarray, shape (H + 1, ncx, ncy)
+        Per-cell lower bounds of the next R stages.
+    fisher : bool
+        The path-accumulated ``"fisher"`` metric.
+    sig2inv, pinv : float
+        ``1 / sigma^2`` (1/nT^2) and ``1 / prior_std^2`` (1/m^2).
+    hfac : float
+        Weight of the ``"fisher"`` term per unit ``w_obs``.
+    g2max : float
+        Bound of one reading's information in reach (``"fisher"`` pruning), 1/m^2.
+
+    Returns
+    -------
+    tuple
+        ``(best_idx, best_cost, best_goal, best_obs, nodes, leaves)``.
     """
     n_t = starts.shape[0]
     n_a = actions.shape[0]
@@ -216,17 +282,17 @@ def search(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
             continue
         newcost = cum[k] + c
         if pruned:
-            r = H - (k + 1)
+            nrem = H - (k + 1)
             lb = 0.0
             for t in range(n_t):
                 if weights[t] <= 0.0:
                     continue
                 dcur = dist[k + 1, t]
                 if normalize:
-                    dmin = max(dcur - r * ell, math.sqrt(tiny))
+                    dmin = max(dcur - nrem * ell, math.sqrt(tiny))
                     lb += weights[t] * (dmin - dcur) / ell
                 else:
-                    for i in range(1, r + 1):
+                    for i in range(1, nrem + 1):
                         dm = max(dcur - i * ell, 0.0)
                         lb += weights[t] * dm * dm
             if goal_uniform or not normalize:
@@ -251,9 +317,9 @@ def search(  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
                 for t in range(n_t):
                     if weights[t] <= 0.0:
                         continue
-                    fa = fst[k + 1, t, 0] + pinv + r * g2max
+                    fa = fst[k + 1, t, 0] + pinv + nrem * g2max
                     fo = fst[k + 1, t, 1]
-                    fd = fst[k + 1, t, 2] + pinv + r * g2max
+                    fd = fst[k + 1, t, 2] + pinv + nrem * g2max
                     zz = (trace_inverse_kernel(fa, fo, fd) - center) / scale
                     if squash:
                         zz = math.tanh(zz)

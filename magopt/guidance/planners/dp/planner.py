@@ -17,6 +17,7 @@ from magopt.guidance import metrics
 from magopt.guidance.normalization import distance_smoothing
 from magopt.guidance.planners import steering
 from magopt.guidance.planners.base import Plan, Planner, PlanStatus
+from magopt.guidance.planners.dp import fast, levels
 from magopt.guidance.planners.dp.bounds import cell_gradient_bounds, cell_metric_lower_bounds
 from magopt.guidance.planners.dp.kernel import search as _search
 from magopt.guidance.problem import GuidanceProblem
@@ -128,6 +129,7 @@ class DPPlanner(Planner):
         self._no_local = np.full((problem.horizon + 1, 1, 1), -np.inf)
         self._local: NDArray[np.float64] | None = None
         self._w0: GuidanceProblem | None = None
+        self._fast: dict[int, tuple[Any, ...]] = {}
 
     # ------------------------------------------------------------------ options
     @property
@@ -234,16 +236,28 @@ class DPPlanner(Planner):
             self._cell_lb = cell_metric_lower_bounds(prob)
         nz = prob.normalization
         H = prob.horizon
-        ell = prob.vehicle.step_length
-        per = np.zeros(H + 1)  # per[j]: bound of stage j's normalised term
-        for j in range(1, H + 1):
-            i0, i1, j0, j1 = self._box(starts, j * ell)
-            mmin = float(np.min(self._cell_lb[i0 : i1 + 1, j0 : j1 + 1]))
-            z = (mmin - nz.info_center) / nz.info_scale
-            per[j] = math.tanh(z) if prob.squashed else z
+        tab = prob.map.table
+        reach = np.arange(1, H + 1) * prob.vehicle.step_length
+        lo = starts[:, :2].min(axis=0)
+        hi = starts[:, :2].max(axis=0)
+        # the boxes of every stage at once (the cells of _box, vectorised over the reach)
+        ncx, ncy = tab.bx.size - 2, tab.by.size - 2
+        i0 = np.searchsorted(tab.bx, lo[0] - reach, side="right").tolist()
+        i1 = np.searchsorted(tab.bx, hi[0] + reach, side="right").tolist()
+        j0 = np.searchsorted(tab.by, lo[1] - reach, side="right").tolist()
+        j1 = np.searchsorted(tab.by, hi[1] + reach, side="right").tolist()
+        lb = self._cell_lb
+        mmin = np.array([
+            lb[
+                min(max(i0[j] - 1, 0), ncx) : min(max(i1[j] - 1, 0), ncx) + 1,
+                min(max(j0[j] - 1, 0), ncy) : min(max(j1[j] - 1, 0), ncy) + 1,
+            ].min()
+            for j in range(H)
+        ])
+        z = (mmin - nz.info_center) / nz.info_scale
+        per = np.tanh(z) if prob.squashed else z  # per[j - 1]: bound of stage j's normalised term
         rem = np.zeros(H + 1)
-        for k in range(H - 1, -1, -1):
-            rem[k] = rem[k + 1] + per[k + 1]
+        rem[:H] = np.cumsum(per[::-1])[::-1]
         return rem
 
     def _solve_kernel(
@@ -287,11 +301,88 @@ class DPPlanner(Planner):
         idx, best, bg, bo, nodes, leaves = res
         return np.asarray(idx), float(best), float(bg), float(bo), int(nodes), int(leaves)
 
+    def _fast_args(self, prob: GuidanceProblem) -> tuple[Any, ...] | None:
+        """Constant arguments and work arrays of the specialised one-track search (:mod:`.fast`), or None.
+
+        Built once per planner and problem (:attr:`problem` and its pure-goal twin) for the
+        default options: ``normalize``, an unmasked map and either ``w_obs = 0`` or a Grammian
+        metric with ``squash`` and ``lie_order=2``.
+        """
+        key = 0 if prob is self.problem else (1 if prob is self._w0 else -1)
+        if key < 0:
+            return None
+        if key not in self._fast:
+            goal_only = float(prob.w_obs) == 0.0
+            ok = prob.normalize and not prob.map.cell_lookup.masked and (
+                goal_only or (prob.stage_additive and prob.squashed and int(prob.lie_order) == 2)
+            )
+            if not ok:
+                self._fast[key] = ()
+                return None
+            pruned = self.effective_search == "pruned"
+            mid = fast.GOAL_ONLY if goal_only else metrics.metric_id(prob.metric)
+            m = prob.map
+            (fx0, fx1), (fy0, fy1) = prob.inner_bounds
+            (gx0, gx1), (gy0, gy1) = m.bounds
+            nz = prob.normalization
+            veh = prob.vehicle
+            dt = float(veh.dt)
+            H = int(prob.horizon)
+            n_a = self.actions.size
+            delta2, smooth = metrics.metric_constants(float(nz.eps))
+            gw, iw = prob.stage_weights()
+            gsuf = np.ascontiguousarray(np.concatenate([np.cumsum(gw[::-1])[::-1], [0.0]]))
+            pre = (
+                tuple(m.table.arrays),
+                np.array([fx0, fx1, fy0, fy1]),
+                np.array([gx0, gx1, gy0, gy1]),
+            )
+            mid_args = (
+                np.cos(self.actions * dt), np.sin(self.actions * dt), self.actions,
+                float(veh.speed), dt, float(nz.step_length), float(distance_smoothing(nz.step_length)),
+                float(nz.eps), delta2, smooth, float(nz.info_center), float(nz.info_scale),
+                np.ascontiguousarray(gw, dtype=float), np.ascontiguousarray(iw, dtype=float), gsuf,
+                bool(np.all(gw[1:] == gw[-1])), float(prob.w_obs),
+            )
+            out_idx = np.zeros(H, dtype=np.int64)
+            out_states = np.zeros((H + 1, 3))
+            tail: tuple[Any, ...]
+            fn: Any
+            if not pruned and n_a ** (H - 1) <= levels.LEVEL_NODES:
+                fn = levels.LEVELS[mid]
+                lvl = np.zeros((2, fast.NODE_COLUMNS, n_a ** (H - 1)))
+                tail = (lvl, np.zeros(n_a), out_idx, out_states)
+            else:
+                work = (
+                    np.zeros((H + 1, fast.NODE_COLUMNS)),
+                    np.zeros((H, n_a, 5)),
+                    np.zeros((H, n_a), dtype=np.int64),
+                    np.zeros(H, dtype=np.int64),
+                    np.zeros(H, dtype=np.int64),
+                    out_idx,
+                    out_states,
+                )
+                local = self._local_lb() if pruned and not goal_only else self._no_local
+                fn = (fast.PRUNED if pruned else fast.FULL)[mid]
+                tail = (local, work)
+            self._fast[key] = (fn, pre, mid_args, tail, out_idx, out_states)
+        return self._fast[key] or None
+
     def _solve(
         self, prob: GuidanceProblem, starts: NDArray[np.float64], w: NDArray[np.float64], goal: NDArray[np.float64]
-    ) -> tuple[NDArray[np.int64], float, float, float, int, int]:
+    ) -> tuple[NDArray[np.int64], float, float, float, int, int, NDArray[np.float64] | None, float]:
+        """Best sequence (indices), cost, terms, nodes, leaves, predicted states (or None) and first metric (or nan)."""
+        fa = self._fast_args(prob) if starts.shape[0] == 1 else None
+        if fa is not None:
+            fn, pre, mid_args, tail, out_idx, out_states = fa
+            pose = np.ascontiguousarray(starts[0])
+            best, bg, bo, nodes, leaves, m1 = fn(*pre, pose, goal, mid_args, *tail)
+            if math.isfinite(best):
+                return out_idx.copy(), float(best), float(bg), float(bo), int(nodes), int(leaves), out_states.copy(), m1
+            return out_idx.copy(), math.inf, math.inf, math.inf, int(nodes), int(leaves), None, math.nan
         search = self.effective_search
-        return self._solve_kernel(prob, starts, w, goal, pruned=(search == "pruned"))
+        res = self._solve_kernel(prob, starts, w, goal, pruned=(search == "pruned"))
+        return (*res, None, math.nan)
 
     def _goal_problem(self) -> GuidanceProblem:
         if self._w0 is None:
@@ -325,7 +416,7 @@ class DPPlanner(Planner):
             bel = None
         if bel is None:
             pose = np.asarray(belief, dtype=float).reshape(-1)
-            if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            if pose.shape != (3,) or not (math.isfinite(pose[0]) and math.isfinite(pose[1]) and math.isfinite(pose[2])):
                 raise InvalidInputError(f"belief must be a Belief or a finite pose [x, y, theta], got {belief!r}")
             bel = as_belief(pose) if self.belief_mode == "expected" else None
         starts, w = self._tracks(bel) if bel is not None else (pose[None, :], np.ones(1))
@@ -338,10 +429,10 @@ class DPPlanner(Planner):
         ):
             info_active = False
         solve_prob = prob if info_active else self._goal_problem()
-        idx, best, bg, bo, nodes, leaves = self._solve(solve_prob, starts, w, g)
+        idx, best, bg, bo, nodes, leaves, states, m1 = self._solve(solve_prob, starts, w, g)
         if info_active and self.hybrid_gain is not None and math.isfinite(best):
             gp = self._goal_problem()
-            gidx, gbest, _, _, gn, gl = self._solve(gp, starts, w, g)
+            gidx, gbest, _, _, gn, gl, _, _ = self._solve(gp, starts, w, g)
             nodes += gn
             leaves += gl
             if math.isfinite(gbest):
@@ -352,6 +443,7 @@ class DPPlanner(Planner):
                 if gain < self.hybrid_gain:
                     info_active = False
                     idx, best, bg, bo = gidx, gg + go, gg, go
+                    states, m1 = None, math.nan
         veh = prob.vehicle
         if math.isfinite(best):
             omega = self.actions[idx]
@@ -361,11 +453,17 @@ class DPPlanner(Planner):
             omega = steering.turn_back(prob, mean, self.actions, prob.horizon)
             status = PlanStatus.INFEASIBLE
             cost, terms = math.inf, {}
-        states = veh.rollout(mean, omega)
-        d0 = float(np.hypot(*(mean[:2] - g)))
+            states = None
+        if states is None:
+            states = veh.rollout(mean, omega)
+        d0 = math.hypot(float(mean[0] - g[0]), float(mean[1] - g[1]))
         if d0 <= float(prob.goal_radius):  # type: ignore[arg-type]
             status = PlanStatus.GOAL_REACHED
-        level = float(prob.information_level(states[1:2])[0])
+        if math.isnan(m1):
+            level = float(prob.information_level(states[1:2])[0])
+        else:
+            nz = prob.normalization
+            level = (float(m1) - float(nz.pose_median)) / float(nz.pose_iqr)
         return Plan(
             omega=omega,
             states=states,

@@ -181,6 +181,8 @@ noise level.
 Modules
 -------
 * :mod:`~magopt.guidance.planners.eer.quadrature` — the compiled quadrature, :func:`expected_posterior_entropy`;
+* :mod:`~magopt.guidance.planners.eer._kernels` — the compiled map reads of a moved belief (a grid node's
+  cells by column and row) and the quadrature's closing sums;
 * :mod:`~magopt.guidance.planners.eer.arcs` — :func:`arc_omegas` and the arcs' displacements;
 * :mod:`~magopt.guidance.planners.eer._model` — what one call shares (arcs per level, reading model, cost terms);
 * :mod:`~magopt.guidance.planners.eer._nodes` — grid and particle belief nodes;

@@ -18,10 +18,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from magopt.guidance.planners.eer._kernels import read_grid, read_units
 from magopt.guidance.planners.eer.arcs import Arcs
 from magopt.guidance.problem import GuidanceProblem
 
-__all__ = ["EER_SCALE_FLOOR", "Setup", "info_statistics", "lattice_gradients", "split_horizon"]
+__all__ = ["EER_SCALE_FLOOR", "Setup", "info_statistics", "lattice_gradients", "lattice_squares", "split_horizon"]
 
 #: Smallest interquartile range of the reference EER, nats: below it a map offers no information
 #: worth standardising (a flat map), and quadrature round-off (1e-6 nats) must not be amplified.
@@ -81,8 +82,29 @@ def lattice_gradients(problem: GuidanceProblem, n: int = 48) -> NDArray[np.float
     return np.asarray(g[np.all(np.isfinite(g), axis=1)], dtype=float)
 
 
+def lattice_squares(grads: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Products ``[g_x^2, g_x g_y, g_y^2]`` of lattice gradients, nT^2/m^2, shape (3, M).
+
+    Parameters
+    ----------
+    grads : ndarray, shape (M, 2)
+        Lattice gradients, nT/m (:func:`lattice_gradients`).
+
+    Returns
+    -------
+    ndarray, shape (3, M)
+        The products, for :func:`info_statistics`.
+    """
+    gx = grads[:, 0]
+    gy = grads[:, 1]
+    return np.stack([gx * gx, gx * gy, gy * gy])
+
+
 def info_statistics(
-    grads: NDArray[np.float64], cov_xy: NDArray[np.float64], sigma: float
+    grads: NDArray[np.float64],
+    cov_xy: NDArray[np.float64],
+    sigma: float,
+    squares: NDArray[np.float64] | None = None,
 ) -> tuple[float, float]:
     """Median and interquartile range over the map of a reading's EER for a belief of covariance ``cov_xy``.
 
@@ -103,17 +125,31 @@ def info_statistics(
         Position covariance of the predicted belief, m^2.
     sigma : float
         Noise of the arc's reading, nT.
+    squares : ndarray, shape (3, M), optional
+        ``[g_x^2, g_x g_y, g_y^2]`` of ``grads`` (nT^2/m^2), when the caller keeps them
+        (a planner's lattice is fixed; the quadratic form is then three products).
 
     Returns
     -------
     median, iqr : float
         Nats; ``iqr >= EER_SCALE_FLOOR``.
     """
-    q = np.einsum("ni,ij,nj->n", grads, cov_xy, grads) / float(sigma) ** 2
-    e = 0.5 * np.log1p(np.maximum(q, 0.0))
-    if e.size == 0:
+    n = grads.shape[0]
+    if n == 0:
         return 0.0, 1.0
-    q25, q50, q75 = np.percentile(e, [25.0, 50.0, 75.0])
+    if squares is None:
+        squares = lattice_squares(grads)
+    q = cov_xy[0, 0] * squares[0] + (cov_xy[0, 1] + cov_xy[1, 0]) * squares[1] + cov_xy[1, 1] * squares[2]
+    # the quartiles of e = log1p(q) / 2 (numpy's linear rule): e is monotone in q, so only the
+    # order statistics around the three ranks are needed (a partition, not a sort of e)
+    pos = np.array([0.25, 0.5, 0.75]) * (n - 1)
+    k0 = np.floor(pos).astype(np.int64)
+    k1 = np.minimum(k0 + 1, n - 1)
+    ks = np.unique(np.concatenate([k0, k1]))
+    part = np.partition(q, ks)
+    e0 = 0.5 * np.log1p(np.maximum(part[k0] / float(sigma) ** 2, 0.0))
+    e1 = 0.5 * np.log1p(np.maximum(part[k1] / float(sigma) ** 2, 0.0))
+    q25, q50, q75 = e0 + (pos - k0) * (e1 - e0)
     return float(q50), max(float(q75 - q25), EER_SCALE_FLOOR)
 
 
@@ -146,6 +182,9 @@ class Setup:
     kernels: tuple[NDArray[np.float64], NDArray[np.float64]] = field(init=False)
     sigma: float = field(init=False)
     nodes: int = 0
+    _path_cache: dict[bytes, tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]] = field(
+        init=False, default_factory=dict, repr=False
+    )
 
     def __post_init__(self) -> None:
         self.use_level(0)
@@ -173,20 +212,35 @@ class Setup:
         head0: NDArray[np.float64],
         dx: NDArray[np.float64],
         dy: NDArray[np.float64],
-        gradient: bool = False,
+        cell: tuple[float, float] | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
-        """Predicted noise-free readings ``(A, N)`` at the arc ends (NaN outside) and optionally gradients (A, N, 2)."""
-        na, n = dx.shape
-        xy = np.empty((na * n, 2))
-        xy[:, 0] = (pos0[None, :, 0] + dx).ravel()
-        xy[:, 1] = (pos0[None, :, 1] + dy).ravel()
-        heading = None
+        """Predicted noise-free readings ``(A, N)`` at the arc ends (NaN outside) and, with ``cell``, the widths.
+
+        One compiled pass (:func:`~magopt.guidance.planners.eer._kernels.read_units`): the map's
+        value (with its heading model when :attr:`use_heading`) and, with ``cell`` (the cell
+        sides, metres), the cell-averaged likelihood widths ``(A, N)`` of the reading noise
+        :attr:`sigma`, nT (``None`` without ``cell``).
+        """
         if self.use_heading:
-            heading = (head0[None, :] + self.arcs.turn[:, None]).ravel()
-        h = self.problem.map.value(xy, heading=heading, outside="nan").reshape(na, n)
-        if not gradient:
-            return h, None
-        return h, self.problem.map.gradient(xy, outside="nan").reshape(na, n, 2)
+            return read_units(self.problem.map, pos0, dx, dy, head0=head0, turn=self.arcs.turn,
+                              sigma=self.sigma, cell=cell)
+        return read_units(self.problem.map, pos0, dx, dy, sigma=self.sigma, cell=cell)
+
+    def read_grid(
+        self,
+        xc: NDArray[np.float64],
+        yc: NDArray[np.float64],
+        offsets: NDArray[np.float64],
+        headings: NDArray[np.float64],
+        ddx: NDArray[np.float64],
+        ddy: NDArray[np.float64],
+        units: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]],
+        cell: tuple[float, float] | None = None,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        """:meth:`read` for the whole cells of a grid node, by column and row (:func:`~._kernels.read_grid`)."""
+        turn = self.arcs.turn if self.use_heading else None
+        return read_grid(self.problem.map, xc, yc, offsets, headings, ddx, ddy, units, turn=turn,
+                         sigma=self.sigma, cell=cell)
 
     def paths(self, prefix: NDArray[np.float64]) -> NDArray[np.float64]:
         """Return the rollouts from :attr:`root_pose` of ``prefix`` followed by each arc of the level.
@@ -204,6 +258,36 @@ class Setup:
         om = self.arcs.omega
         seq = np.concatenate([np.broadcast_to(prefix, (om.shape[0], prefix.size)), om], axis=1)
         return self.problem.vehicle.rollout(self.root_pose, seq)
+
+    def mean_paths(
+        self, prefix: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
+        """Return :meth:`paths`, :meth:`feasible` and :meth:`goal_terms` of ``prefix`` and the level's arcs.
+
+        The reading branches of one action share their prefix (the mean path does not
+        depend on the reading), so the three are computed once per prefix and call.
+
+        Parameters
+        ----------
+        prefix : ndarray, shape (k,)
+            Yaw rates of the arcs chosen so far, rad/s.
+
+        Returns
+        -------
+        paths : ndarray, shape (A, k + m + 1, 3)
+            The mean-pose paths.
+        feasible : ndarray of bool, shape (A,)
+            Whether each keeps the map margin.
+        goal : ndarray, shape (A,)
+            The weighted goal terms.
+        """
+        key = prefix.tobytes()
+        hit = self._path_cache.get(key)
+        if hit is None:
+            paths = self.paths(prefix)
+            hit = (paths, self.feasible(paths), self.goal_terms(paths))
+            self._path_cache[key] = hit
+        return hit
 
     def goal_terms(self, paths: NDArray[np.float64]) -> NDArray[np.float64]:
         """Return the problem's weighted goal term of each path (:meth:`GuidanceProblem.goal_cost`).

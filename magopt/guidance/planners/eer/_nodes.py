@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -20,7 +21,6 @@ from scipy import ndimage
 from magopt.errors import InvalidInputError
 from magopt.estimation.belief import Belief, ParticleBelief
 from magopt.estimation.grid_belief import GridBelief
-from magopt.estimation.likelihood import cell_reading_std
 from magopt.guidance.planners.eer.quadrature import hist_entropy, label_starts
 
 if TYPE_CHECKING:
@@ -34,14 +34,19 @@ _PAD = 4  # cells kept around a grid node's occupied cells (the arc's diffusion 
 
 @dataclass
 class Pred:
-    """A node's belief moved along every arc (before the reading)."""
+    """A node's belief moved along every arc (before the reading).
+
+    ``pos0``, ``head0``, ``dx`` and ``dy`` (the units' start poses and displacements) are kept
+    where a child needs them (particles, sub-cells); a grid node with whole cells keeps only
+    its cell indices in ``extra``.
+    """
 
     mass: NDArray[np.float64]  # (N,) prior of each unit (action independent)
     starts: NDArray[np.int64]  # label boundaries of the units
-    pos0: NDArray[np.float64]  # (N, 2) unit positions before the motion
-    head0: NDArray[np.float64]  # (N,)
-    dx: NDArray[np.float64]  # (A, N) displacement
-    dy: NDArray[np.float64]
+    pos0: NDArray[np.float64] | None  # (N, 2) unit positions before the motion
+    head0: NDArray[np.float64] | None  # (N,)
+    dx: NDArray[np.float64] | None  # (A, N) displacement
+    dy: NDArray[np.float64] | None
     h: NDArray[np.float64]  # (A, N) predicted reading (NaN outside the map)
     sig: NDArray[np.float64] | None = None  # (A, N) likelihood width per unit, nT (None: the reading noise)
     extra: dict[str, NDArray[np.int64]] = field(default_factory=dict)
@@ -54,15 +59,6 @@ class Pred:
             w = self.mass * np.exp(-0.5 * r * r) / sg
         w[~np.isfinite(w)] = 0.0
         return w
-
-    def most_probable(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Most probable position now ``(2,)`` and after each arc ``(A, 2)``: heaviest cell's mean."""
-        lm = np.add.reduceat(self.mass, self.starts[:-1])
-        k = int(np.argmax(lm))
-        sl = slice(int(self.starts[k]), int(self.starts[k + 1]))
-        w = self.mass[sl] / float(self.mass[sl].sum())
-        p0 = w @ self.pos0[sl]
-        return p0, p0[None, :] + np.column_stack([self.dx[:, sl] @ w, self.dy[:, sl] @ w])
 
 
 class Node:
@@ -115,19 +111,27 @@ class GridNode(Node):
         area = cell[0] * cell[1]
         self.xc = xc[i0:i1]
         self.yc = yc[j0:j1]
-        xc, yc = self.xc, self.yc
         self.offsets = offsets
         self.headings = headings
         self.area = area
-        marg = p.sum(axis=0).ravel()
+
+    @cached_property
+    def entropy(self) -> float:  # type: ignore[override]
+        """Histogram entropy of the position, nats (computed on first use: the search does not need it)."""
+        marg = self.p.sum(axis=0).ravel()
         marg = marg[marg > 0]
         marg = marg / marg.sum()
-        self.entropy = float(-np.sum(marg * (np.log(marg) - math.log(area))))
+        return float(-np.sum(marg * (np.log(marg) - math.log(self.area))))
+
+    @cached_property
+    def pose(self) -> NDArray[np.float64]:  # type: ignore[override]
+        """Mean pose ``(x, y, theta)``, m, m, rad (computed on first use)."""
+        p, xc, yc, offsets, headings = self.p, self.xc, self.yc, self.offsets, self.headings
         lm = p.sum(axis=(1, 2))
         tot = float(lm.sum())
         mx = float(np.sum(p.sum(axis=1) @ xc) + lm @ offsets[:, 0]) / tot
         my = float(np.sum(p.sum(axis=2) @ yc) + lm @ offsets[:, 1]) / tot
-        self.pose = np.array([mx, my, math.atan2(float(lm @ np.sin(headings)), float(lm @ np.cos(headings)))])
+        return np.array([mx, my, math.atan2(float(lm @ np.sin(headings)), float(lm @ np.cos(headings)))])
 
     def predict(self, plan: Setup) -> Pred:
         """Move every layer rigidly along each arc, diffuse it and predict the readings (see :meth:`Node.predict`)."""
@@ -141,24 +145,28 @@ class GridNode(Node):
         mass = pc[k, j, i]
         mass = mass / mass.sum()
         lab = j * nx + i
-        pos0 = np.column_stack([self.xc[i] + self.offsets[k, 0], self.yc[j] + self.offsets[k, 1]])
         s = plan.subcells
-        if s > 1:
-            # each cell read at s x s points spread uniformly over it (its mass shared equally)
-            u = (np.arange(s) + 0.5) / s - 0.5
-            sub = np.stack(np.meshgrid(u * self.cell[0], u * self.cell[1]), axis=-1).reshape(-1, 2)
-            pos0 = (pos0[:, None, :] + sub[None, :, :]).reshape(-1, 2)
-            mass = np.repeat(mass / (s * s), s * s)
-            k = np.repeat(k, s * s)
-            lab = np.repeat(lab, s * s)
+        ddx, ddy = plan.arcs.displacement(self.headings)  # (A, layers)
+        # cell-averaged likelihood: the reading anywhere in a (sub)cell, linearised map
+        sub_cell = (self.cell[0] / s, self.cell[1] / s) if plan.cell_likelihood else None
+        if s == 1:
+            # the moved cell centres of a layer form a tensor grid: read by column and row
+            starts = np.arange(lab.size + 1, dtype=np.int64) if self.p.shape[0] == 1 else label_starts(lab)
+            h, sig = plan.read_grid(self.xc, self.yc, self.offsets, self.headings, ddx, ddy, (j, i, k), sub_cell)
+            return Pred(mass, starts, None, None, None, None, h, sig, {"j": j, "i": i, "k": k})
+        pos0 = np.column_stack([self.xc[i] + self.offsets[k, 0], self.yc[j] + self.offsets[k, 1]])
+        # each cell read at s x s points spread uniformly over it (its mass shared equally)
+        u = (np.arange(s) + 0.5) / s - 0.5
+        sub = np.stack(np.meshgrid(u * self.cell[0], u * self.cell[1]), axis=-1).reshape(-1, 2)
+        pos0 = (pos0[:, None, :] + sub[None, :, :]).reshape(-1, 2)
+        mass = np.repeat(mass / (s * s), s * s)
+        k = np.repeat(k, s * s)
+        lab = np.repeat(lab, s * s)
         starts = label_starts(lab)
         head0 = self.headings[k]
         # displacement per layer, gathered per unit
-        ddx, ddy = plan.arcs.displacement(self.headings)
         dx, dy = ddx[:, k], ddy[:, k]
-        h, g = plan.read(pos0, head0, dx, dy, gradient=plan.cell_likelihood)
-        # cell-averaged likelihood: the reading anywhere in a (sub)cell, linearised map
-        sig = None if g is None else cell_reading_std(plan.sigma, g, (self.cell[0] / s, self.cell[1] / s))
+        h, sig = plan.read(pos0, head0, dx, dy, cell=sub_cell)
         return Pred(mass, starts, pos0, head0, dx, dy, h, sig, {"j": j, "i": i, "k": k[:: s * s]})
 
     def child(self, pred: Pred, a: int, arcs: Arcs, weights: NDArray[np.float64]) -> Node:
@@ -192,8 +200,16 @@ class ParticleNode(Node):
         self.w = w
         self.starts = starts
         self.area = area
-        self.entropy = hist_entropy(w, starts, area)
-        self.pose = _mean_pose(pos, head, w)
+
+    @cached_property
+    def entropy(self) -> float:  # type: ignore[override]
+        """Histogram entropy of the particles' cells, nats (computed on first use)."""
+        return hist_entropy(self.w, self.starts, self.area)
+
+    @cached_property
+    def pose(self) -> NDArray[np.float64]:  # type: ignore[override]
+        """Weighted mean pose, m, m, rad (computed on first use)."""
+        return _mean_pose(self.pos, self.head, self.w)
 
     def predict(self, plan: Setup) -> Pred:
         """Move every particle along each arc with its own heading and predict the readings."""
@@ -203,6 +219,8 @@ class ParticleNode(Node):
 
     def child(self, pred: Pred, a: int, arcs: Arcs, weights: NDArray[np.float64]) -> Node:
         """Return the posterior node after arc ``a`` (see :meth:`Node.child`)."""
+        if pred.dx is None or pred.dy is None:  # pragma: no cover - a particle node's Pred keeps them
+            raise RuntimeError("a particle node's prediction must keep the displacements")
         pos = self.pos + np.column_stack([pred.dx[a], pred.dy[a]])
         return ParticleNode(pos, self.head + arcs.turn[a], weights, self.starts, self.area)
 

@@ -29,15 +29,24 @@ from magopt.estimation.belief import Belief, ParticleBelief, as_belief
 from magopt.estimation.grid_belief import GridBelief, as_cell, discrete_gaussian
 from magopt.estimation.vehicle import wrap_angle
 from magopt.guidance.planners.base import Plan, Planner, PlanStatus
-from magopt.guidance.planners.eer._model import Setup, info_statistics, lattice_gradients, split_horizon
+from magopt.guidance.planners.eer._model import (
+    Setup,
+    info_statistics,
+    lattice_gradients,
+    lattice_squares,
+    split_horizon,
+)
 from magopt.guidance.planners.eer._nodes import GridNode, Node, node_from_belief
-from magopt.guidance.planners.eer.arcs import ARC_KINDS, arc_omegas, make_arcs
+from magopt.guidance.planners.eer.arcs import ARC_KINDS, Arcs, arc_omegas, make_arcs
 from magopt.guidance.planners.eer.quadrature import hist_entropy, quadrature
 from magopt.guidance.planners.eer.search import search
 from magopt.guidance.planners.steering import nearest_to_centre
 from magopt.guidance.problem import GuidanceProblem
 
 __all__ = ["BELIEF_MODES", "EERPlanner"]
+
+#: Per-level arcs, diffusion kernels (x, y), reading noise (nT) and summed information stage weights.
+_Consts = tuple[list[Arcs], list[tuple[NDArray[np.float64], NDArray[np.float64]]], list[float], list[float]]
 
 #: Allowed ``belief`` values of :class:`EERPlanner`.
 BELIEF_MODES: tuple[str, ...] = ("grid", "particles")
@@ -191,6 +200,8 @@ class EERPlanner(Planner):
         self.arc_lengths = split_horizon(h, self.depth)
         self._omegas = [arc_omegas(np.radians(acts), m, arc) for m in self.arc_lengths]
         self._grads: NDArray[np.float64] | None = None
+        self._grad_squares: NDArray[np.float64] | None = None
+        self._const_cache: dict[tuple[int, float, float], tuple[GuidanceProblem, _Consts]] = {}
         # --- issue 13: work budget, checked before any search
         self.max_work = v.positive("max_work", max_work)
         if belief == "grid":
@@ -292,7 +303,35 @@ class EERPlanner(Planner):
     def _lattice(self) -> NDArray[np.float64]:
         if self._grads is None:
             self._grads = lattice_gradients(self.problem)
+            self._grad_squares = lattice_squares(self._grads)
         return self._grads
+
+    def _constants(self, dxc: float, dyc: float) -> _Consts:
+        """Per-level arcs, diffusion kernels (cells ``dxc`` x ``dyc``), reading noise and stage weights, cached."""
+        prob = self.problem
+        key = (id(prob), float(dxc), float(dyc))
+        hit = self._const_cache.get(key)
+        if hit is not None and hit[0] is prob:
+            return hit[1]
+        veh = prob.vehicle
+        _, info_w = prob.stage_weights(int(prob.horizon))
+        arcs, kernels, sigmas, weights = [], [], [], []
+        done = 0
+        for om, m in zip(self._omegas, self.arc_lengths, strict=True):
+            arcs.append(make_arcs(om, veh.step_length, veh.dt))
+            if dxc > 0:
+                kernels.append((discrete_gaussian(m * veh.sigma_xy**2 / dxc**2),
+                                discrete_gaussian(m * veh.sigma_xy**2 / dyc**2)))
+            else:
+                kernels.append((discrete_gaussian(0.0), discrete_gaussian(0.0)))
+            sigmas.append(float(prob.sigma) / math.sqrt(self.readings_on(m)))
+            weights.append(float(np.sum(info_w[done:done + m])))
+            done += m
+        if len(self._const_cache) > 8:  # a few cell sizes at most in practice
+            self._const_cache.clear()
+        out = (arcs, kernels, sigmas, weights)
+        self._const_cache[key] = (prob, out)
+        return out
 
     def _setup(self, node: Node, goal: NDArray[np.float64], belief: Belief) -> Setup:
         prob = self.problem
@@ -303,27 +342,16 @@ class EERPlanner(Planner):
         else:
             area = self.cell * self.cell
             dxc = dyc = 0.0
-        _, info_w = prob.stage_weights(int(prob.horizon))
+        arcs, kernels, sigmas, weights = self._constants(dxc, dyc)
         grads = self._lattice()
-        arcs, kernels, sigmas, weights, centers, scales = [], [], [], [], [], []
-        done = 0
+        centers, scales = [], []
         cov = np.asarray(belief.cov, dtype=float)[:2, :2]
-        for om, m in zip(self._omegas, self.arc_lengths, strict=True):
-            arcs.append(make_arcs(om, veh.step_length, veh.dt))
-            if dxc > 0:
-                kernels.append((discrete_gaussian(m * veh.sigma_xy**2 / dxc**2),
-                                discrete_gaussian(m * veh.sigma_xy**2 / dyc**2)))
-            else:
-                kernels.append((discrete_gaussian(0.0), discrete_gaussian(0.0)))
-            sg = float(prob.sigma) / math.sqrt(self.readings_on(m))
-            sigmas.append(sg)
-            weights.append(float(np.sum(info_w[done:done + m])))
+        for m, sg in zip(self.arc_lengths, sigmas, strict=True):
             # the reference: what a reading reveals across the map to the belief predicted at this arc's end
             cov = cov + m * veh.sigma_xy**2 * np.eye(2)
-            c, sc = info_statistics(grads, cov, sg)
+            c, sc = info_statistics(grads, cov, sg, self._grad_squares)
             centers.append(c)
             scales.append(sc)
-            done += m
         return Setup(
             problem=prob,
             level_arcs=arcs,
@@ -428,6 +456,7 @@ class EERPlanner(Planner):
             omega = np.concatenate([om[idx] for om in self._omegas])
             cost = math.inf
             terms: dict[str, float] = {}
+            states_b: NDArray[np.float64] | None = None
         else:
             seq = [res.action]
             cur = res
@@ -436,15 +465,19 @@ class EERPlanner(Planner):
                 seq.append(cur.action)
             seq += [seq[-1]] * (self.depth - len(seq))  # a branch the search did not expand: repeat its action
             omega = np.concatenate([self._omegas[i][a] for i, a in enumerate(seq)])
-            states_b = veh.rollout(pose, omega[None, :])
-            goal_v = float(prob.goal_cost(states_b, g)[0])
+            if self.depth == 1:  # the search rolled this path out and scored it already
+                states_b = res.paths[res.action][None]
+                goal_v = float(res.goal[res.action])
+            else:
+                states_b = veh.rollout(pose, omega[None, :])
+                goal_v = float(prob.goal_cost(states_b, g)[0])
             if not math.isfinite(res.value):  # one-arc fallback: score the returned sequence alone
                 res.value = float(res.obs[res.action]) + goal_v
             cost = res.value
             terms = {"goal": goal_v, "obs": float(res.value - goal_v)}
         if float(np.hypot(*(pose[:2] - g))) <= float(prob.goal_radius):  # type: ignore[arg-type]
             status = PlanStatus.GOAL_REACHED
-        states = veh.rollout(pose, omega)
+        states = veh.rollout(pose, omega) if states_b is None else states_b[0].copy()
         states[:, 2] = wrap_angle(states[:, 2])
         zf = np.where(np.isfinite(res.q1) & np.isfinite(res.z), res.z, np.inf)
         return Plan(

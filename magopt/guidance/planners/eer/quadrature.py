@@ -23,73 +23,213 @@ from numpy.typing import ArrayLike, NDArray
 
 from magopt import _validate as v
 from magopt.errors import InvalidInputError
+from magopt.guidance.planners.eer._kernels import entropy_sums
 
 __all__ = ["RCUT", "ZGrid", "expected_posterior_entropy", "hist_entropy", "label_starts", "quadrature", "strata"]
+
+_F = NDArray[np.float64]
+_I = NDArray[np.int64]
 
 #: Likelihood cut, in sigmas.
 RCUT = 6.0
 _MAX_Z = 200_000  # most z nodes of one quadrature grid
 
 
-@numba.njit(cache=True)
-def _zsums(h, q, sig, starts, z0, dz, rcut, e, s, buf):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Accumulate, per z node, the evidence ``e_t = sum_l S_lt`` and ``s_t = sum_l S_lt log S_lt``.
+@numba.njit(cache=True, nogil=True)
+def _unit_args(  # pragma: no cover - compiled
+    h: _F, q: _F, sig: _F, z0: float, dz: float, rcut: float, nz: int, t0s: _I, t1s: _I, xs: _F, qs: _F
+) -> None:
+    """First pass of :func:`_zsums`: each unit's node range and the arguments of its three exponentials.
 
-    ``S_lt = sum_{i in label l} (q_i / sig_i) exp(-(z_t - h_i)^2 / (2 sig_i^2))``; units sorted by
-    label with boundaries ``starts``; ``h`` and ``sig`` of shape (A, N), ``e``, ``s`` (A, nz).
-    Along the uniform z nodes the Gaussian is advanced by the exact recurrence
-    ``g_{k+1} = g_k c_k, c_{k+1} = c_k exp(-d^2)`` (``d = dz / sig``): two products per node
-    instead of an ``exp``.
+    For unit ``i`` of action ``a`` (live, inside, with a node in range): ``t0s, t1s`` its first
+    and last node (``t1s < t0s`` marks a unit to skip), ``xs[0] = -r^2 / 2`` (``r`` the standardised
+    distance of node ``t0``), ``xs[1] = -r d - d^2 / 2``, ``xs[2] = -d^2`` (``d = dz / sig``) and
+    ``qs = q / sig``. The exponentials and the log are then taken in one vectorised call each.
+    """
+    na, n = h.shape
+    for a in range(na):
+        for i in range(n):
+            qi = q[i]
+            hi = h[a, i]
+            si = sig[a, i]
+            t0s[a, i] = 0
+            t1s[a, i] = -1
+            xs[0, a, i] = 0.0
+            xs[1, a, i] = 0.0
+            xs[2, a, i] = 0.0
+            qs[a, i] = 1.0
+            if qi <= 0.0 or not (hi == hi) or not (si > 0.0):
+                continue
+            inv = 1.0 / si
+            wd = rcut * si
+            t0 = max(math.ceil((hi - wd - z0) / dz), 0)
+            t1 = min(math.floor((hi + wd - z0) / dz), nz - 1)
+            if t1 < t0:
+                continue
+            d = dz * inv
+            r = (z0 + t0 * dz - hi) * inv
+            t0s[a, i] = t0
+            t1s[a, i] = t1
+            xs[0, a, i] = -0.5 * r * r
+            xs[1, a, i] = -r * d - 0.5 * d * d
+            xs[2, a, i] = -d * d
+            qs[a, i] = qi * inv
+
+
+@numba.njit(cache=True, nogil=True)
+def _zsums_pass(  # pragma: no cover - compiled
+    h: _F, sig: _F, starts: _I, z0: float, dz: float, t0s: _I, t1s: _I, ex: _F, xs: _F, qs: _F, lq: _F,
+    e: _F, sacc: _F, buf: _F, pv: _F, pend: _I,
+) -> None:
+    """Second pass of :func:`_zsums`: advance each unit's Gaussian along its nodes and accumulate.
+
+    ``e[a, t] += S_lt`` per node; ``sacc[a] += sum_t S_lt log S_lt`` (only its sum over the nodes
+    enters the entropy, so it stays in a register). For a one-unit label ``log S_t`` follows
+    its own exact recurrence ``L_{t+1} = L_t + l_t``, ``l_{t+1} = l_t - d^2`` (``l_t = log c_t``);
+    even and odd nodes run as two interleaved chains. A pooled label's node values ``S_lt > 0``
+    are written to ``pv`` (action ``a``'s up to ``pend[a]``) for one vectorised ``S log S``.
     """
     na = h.shape[0]
-    nz = e.shape[1]
     nl = starts.size - 1
+    np_ = 0
     for a in range(na):
+        acc = 0.0
         for lab in range(nl):
             i0 = starts[lab]
             i1 = starts[lab + 1]
             single = i1 - i0 == 1
-            lo = nz
+            lo = e.shape[1]
             hi_t = -1
             for i in range(i0, i1):
-                qi = q[i]
-                hi = h[a, i]
-                si = sig[a, i]
-                if qi <= 0.0 or not (hi == hi) or not (si > 0.0):
-                    continue
-                inv = 1.0 / si
-                wd = rcut * si
-                t0 = max(math.ceil((hi - wd - z0) / dz), 0)
-                t1 = min(math.floor((hi + wd - z0) / dz), nz - 1)
+                t0 = t0s[a, i]
+                t1 = t1s[a, i]
                 if t1 < t0:
                     continue
-                d = dz * inv
-                r = (z0 + t0 * dz - hi) * inv
-                g = qi * inv * math.exp(-0.5 * r * r)
-                c = math.exp(-r * d - 0.5 * d * d)
-                dec = math.exp(-d * d)
+                g = qs[a, i] * ex[0, a, i]
+                c = ex[1, a, i]
+                dec = ex[2, a, i]
                 if single:
-                    lq = math.log(qi * inv)
-                    for t in range(t0, t1 + 1):
+                    lc = xs[1, a, i]  # log c
+                    d2 = xs[2, a, i]  # -d^2
+                    lg = lq[a, i] + xs[0, a, i]  # log g
+                    # even and odd chains: g_{t+2} = g_t C_t, C_{t+2} = C_t dec^4, and their logs
+                    g1 = g * c
+                    lg1 = lg + lc
+                    c0 = c * c * dec
+                    c1 = c0 * dec * dec
+                    l0 = 2.0 * lc + d2
+                    l1 = l0 + 2.0 * d2
+                    d4 = dec * dec * dec * dec
+                    dl = 4.0 * d2
+                    t = t0
+                    while t < t1:
                         e[a, t] += g
-                        s[a, t] += g * (lq - 0.5 * r * r)
-                        g *= c
-                        c *= dec
-                        r += d
+                        e[a, t + 1] += g1
+                        acc += g * lg + g1 * lg1
+                        g *= c0
+                        c0 *= d4
+                        lg += l0
+                        l0 += dl
+                        g1 *= c1
+                        c1 *= d4
+                        lg1 += l1
+                        l1 += dl
+                        t += 2
+                    if t == t1:
+                        e[a, t] += g
+                        acc += g * lg
                 else:
                     lo = min(lo, t0)
                     hi_t = max(hi_t, t1)
-                    for t in range(t0, t1 + 1):
+                    g1 = g * c
+                    c0 = c * c * dec
+                    c1 = c0 * dec * dec
+                    d4 = dec * dec * dec * dec
+                    t = t0
+                    while t < t1:
                         buf[t] += g
-                        g *= c
-                        c *= dec
+                        buf[t + 1] += g1
+                        g *= c0
+                        c0 *= d4
+                        g1 *= c1
+                        c1 *= d4
+                        t += 2
+                    if t == t1:
+                        buf[t] += g
             if not single:
                 for t in range(lo, hi_t + 1):
                     sv = buf[t]
                     if sv > 0.0:
                         e[a, t] += sv
-                        s[a, t] += sv * math.log(sv)
+                        pv[np_] = sv
+                        np_ += 1
                     buf[t] = 0.0
+        sacc[a] += acc
+        pend[a] = np_
+
+
+def _zsums(
+    h: NDArray[np.float64],
+    q: NDArray[np.float64],
+    sig: NDArray[np.float64],
+    starts: NDArray[np.int64],
+    z0: float,
+    dz: float,
+    rcut: float,
+    e: NDArray[np.float64],
+    sacc: NDArray[np.float64],
+    buf: NDArray[np.float64],
+) -> None:
+    """Accumulate, per z node, the evidence ``e_t = sum_l S_lt``, and ``sacc = sum_t sum_l S_lt log S_lt``.
+
+    ``S_lt = sum_{i in label l} (q_i / sig_i) exp(-(z_t - h_i)^2 / (2 sig_i^2))``; units sorted by
+    label with boundaries ``starts``; ``h`` and ``sig`` of shape (A, N), ``e`` (A, nz), ``sacc``
+    (A,), each unit's Gaussian cut at ``rcut`` sigmas. Along the uniform z nodes the Gaussian is
+    advanced by the exact recurrence ``g_{k+1} = g_k c_k, c_{k+1} = c_k exp(-d^2)`` (``d = dz /
+    sig``): two products per node instead of an ``exp``. The three exponentials and the log each
+    unit still needs are taken by numpy's vectorised ``exp``/``log`` between two compiled passes:
+    with about 24 nodes per unit they were a third of the time as scalar calls.
+    """
+    na, n = h.shape
+    t0s = np.empty((na, n), dtype=np.int64)
+    t1s = np.empty((na, n), dtype=np.int64)
+    xs = np.empty((3, na, n))
+    qs = np.empty((na, n))
+    _unit_args(h, q, sig, z0, dz, rcut, e.shape[1], t0s, t1s, xs, qs)
+    ex = np.exp(xs)
+    lq = np.log(qs)
+    pooled = starts.size - 1 < n
+    # a pooled label's nodes are the union of its units' ranges: at most their total length
+    cap = int(np.maximum(t1s - t0s + 1, 0).sum()) if pooled else 0
+    pv = np.empty(cap)
+    pend = np.zeros(na, dtype=np.int64)
+    _zsums_pass(h, sig, starts, z0, dz, t0s, t1s, ex, xs, qs, lq, e, sacc, buf, pv, pend)
+    if pooled:
+        done = 0
+        for a in range(na):
+            v = pv[done:pend[a]]
+            sacc[a] += float(np.sum(v * np.log(v)))  # not np.dot: BLAS threads stall on a busy machine
+            done = int(pend[a])
+
+
+@numba.njit(cache=True, nogil=True)
+def _zrange(h: _F, q: _F, sg: _F) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """Smallest and largest finite reading and the widest width over the live units (``q > 0``).
+
+    Returns ``(lo, hi, smax)``; ``smax = -1`` when no live unit has a finite reading.
+    """
+    lo = math.inf
+    hi = -math.inf
+    smax = -1.0
+    na, n = h.shape
+    for a in range(na):
+        for i in range(n):
+            hv = h[a, i]
+            if q[i] > 0.0 and math.isfinite(hv):
+                lo = min(lo, hv)
+                hi = max(hi, hv)
+                smax = max(smax, sg[a, i])
+    return lo, hi, smax
 
 
 @dataclass(frozen=True)
@@ -150,25 +290,24 @@ def quadrature(
         The grid, the evidence and the expected posterior entropies.
     """
     na = h.shape[0]
-    sg = np.full(h.shape, sigma) if sig is None else sig
-    live = q > 0
-    hv = h[:, live]
-    ok = np.isfinite(hv)
-    if not np.any(ok):
+    h = np.ascontiguousarray(h, dtype=np.float64)
+    q = np.ascontiguousarray(q, dtype=np.float64)
+    sg = np.full(h.shape, float(sigma)) if sig is None else np.ascontiguousarray(sig, dtype=np.float64)
+    lo, hi, smax = _zrange(h, q, sg)
+    if not smax > 0:
         return ZGrid(0.0, 1.0, np.zeros((na, 1)), np.full(na, math.nan))
-    pad = RCUT * float(np.max(sg[:, live][ok]))
-    lo = float(hv[ok].min()) - pad
-    hi = float(hv[ok].max()) + pad
+    pad = RCUT * smax
+    lo -= pad
+    hi += pad
     dz = max(z_step * sigma, (hi - lo) / _MAX_Z)
     nz = math.floor((hi - lo) / dz) + 2
     e = np.zeros((na, nz))
-    s = np.zeros((na, nz))
+    sacc = np.zeros(na)
     buf = np.zeros(nz)
-    _zsums(np.ascontiguousarray(h), np.ascontiguousarray(q), np.ascontiguousarray(sg), starts, lo, dz, RCUT, e, s, buf)
-    tot = e.sum(axis=1)
+    _zsums(h, q, sg, starts, lo, dz, RCUT, e, sacc, buf)
+    tot, acc = entropy_sums(e, sacc)
     with np.errstate(divide="ignore", invalid="ignore"):
-        elog = np.where(e > 0, e * np.log(np.where(e > 0, e, 1.0)), 0.0)
-        eh = math.log(area) - (s - elog).sum(axis=1) / tot
+        eh = math.log(area) - acc / tot
     eh[~(tot > 0)] = math.nan
     return ZGrid(lo, dz, e, eh)
 
@@ -210,11 +349,25 @@ def hist_entropy(mass: NDArray[np.float64], starts: NDArray[np.int64], area: flo
     float
         ``-sum p log(p / area)`` over the labels.
     """
-    m = np.add.reduceat(mass, starts[:-1]) if mass.size else mass
-    m = m[m > 0]
-    tot = float(m.sum())
-    m = m / tot
-    return float(-np.sum(m * (np.log(m) - math.log(area))))
+    if mass.size == 0:
+        return 0.0
+    return float(_hist_entropy(np.ascontiguousarray(mass, dtype=np.float64), starts, math.log(area)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _hist_entropy(mass: _F, starts: _I, log_area: float) -> float:  # pragma: no cover - compiled
+    tot = 0.0
+    for i in range(mass.shape[0]):
+        tot += mass[i]
+    acc = 0.0
+    for lab in range(starts.shape[0] - 1):
+        m = 0.0
+        for i in range(starts[lab], starts[lab + 1]):
+            m += mass[i]
+        if m > 0.0:
+            m /= tot
+            acc -= m * (math.log(m) - log_area)
+    return acc
 
 
 def expected_posterior_entropy(

@@ -41,6 +41,8 @@ class Result:
         Weighted information terms ``W_obs I(a)`` of this level's arc.
     goal : ndarray, shape (A,)
         Weighted goal terms of the path up to and including each arc.
+    paths : ndarray, shape (A, n + 1, 3)
+        The mean-pose paths up to and including each arc (m, m, rad).
     branches : dict of int to list of (float, Result)
         Reading branches (weight, child result) of each expanded action.
     """
@@ -53,6 +55,7 @@ class Result:
     z: NDArray[np.float64]
     obs: NDArray[np.float64]
     goal: NDArray[np.float64]
+    paths: NDArray[np.float64]
     branches: dict[int, list[tuple[float, Result]]] = field(default_factory=dict)
 
 
@@ -100,20 +103,19 @@ def search(
     # the reading's information: the predicted (moved, diffused) belief's entropy less the expected posterior's
     eer = hist_entropy(pred.mass, pred.starts, setup.area) - zg.eh
     info, z = setup.info_terms(eer, level)
-    paths = setup.paths(prefix)
-    feas = setup.feasible(paths) & np.isfinite(eer)
+    paths, feas_path, goal_t = setup.mean_paths(prefix)
+    feas = feas_path & np.isfinite(eer)
     obs = prob.w_obs * info
-    goal_t = setup.goal_terms(paths)
     q1 = np.where(feas, obs + goal_t, math.inf)
     last = level == setup.depth - 1
     if last:
-        return Result(float(np.min(q1)), int(np.argmin(q1)), q1, q1, eer, z, obs, goal_t)
+        return Result(float(np.min(q1)), int(np.argmin(q1)), q1, q1, eer, z, obs, goal_t, paths)
     q = np.full(q1.size, math.inf)
     limit = root_beam if level == 0 else beam
     order = [int(a) for a in np.argsort(q1, kind="stable") if np.isfinite(q1[a])]
     if limit is not None:
         order = order[:limit]
-    res = Result(math.inf, int(np.argmin(q1)), q, q1, eer, z, obs, goal_t)
+    res = Result(math.inf, int(np.argmin(q1)), q, q1, eer, z, obs, goal_t, paths)
     for a in order:
         kids: list[tuple[float, Result]] = []
         total = 0.0

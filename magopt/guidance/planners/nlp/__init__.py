@@ -84,6 +84,17 @@ the map exist) and is the default; L-BFGS (``IpoptOptions(hessian=
 "limited-memory")``) needs two to three times the iterations and more time
 (``benchmarks/dp_vs_nlp.py``).
 
+Where the time goes (``benchmarks/nlp.py``): about 90 % of a warm ``plan()``
+is IPOPT, and about half of that is evaluating the NLP's functions in
+CasADi's SX virtual machine. The ``"sx"`` map picks each stage's cell by
+comparisons over its whole window, so at H = 20 the objective is about
+43,000 instructions, its gradient 52,000 and the Hessian of the Lagrangian
+86,000, most of them the window selection (12,000 coefficient parameters).
+Tolerances, warm-start ``mu_init`` and linear-solver scaling change neither
+the iterations (6-8 per warm solve) nor the time measurably.
+``IpoptOptions(jit=True)`` compiles the same functions to native code: the
+same iterates at about a third of the time, after a compile of minutes.
+
 Modules
 -------
 * :mod:`~magopt.guidance.planners.nlp.options` — :class:`IpoptOptions` and the allowed option names;

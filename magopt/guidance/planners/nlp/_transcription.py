@@ -227,6 +227,8 @@ class Transcription:
         self._ubx = np.concatenate([np.full(H, phi_max), np.full(3 * H, np.inf)])
         self._solvers: dict[bool, casadi.Function] = {}
         self.solver(False)
+        if ipopt.jit:  # compile both now: not a minute-long stall at the first warm start
+            self.solver(True)
 
     def solver(self, warm: bool) -> casadi.Function:
         """Return the IPOPT solver (cold or warm-start options), built on first use."""

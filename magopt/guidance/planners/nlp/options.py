@@ -66,6 +66,19 @@ class IpoptOptions:
     extra : mapping of str to str, int or float
         Escape hatch: raw IPOPT options (names without the ``ipopt.`` prefix),
         applied last, e.g. ``{"mu_strategy": "monotone"}``.
+    jit : bool
+        Compile the NLP's functions (objective, gradient, constraint Jacobian,
+        Hessian of the Lagrangian) to native code with the system C compiler
+        (CasADi's ``jit`` with the ``"shell"`` compiler) instead of evaluating
+        them in CasADi's SX virtual machine. Same functions, same iterations;
+        measured on lab at H = 20 (a warm solve of 6 iterations, best of 10,
+        loaded 2-core machine): 10.8 ms -> 3.7 ms with ``-O1`` and 15.2 ms ->
+        3.8-4.7 ms with ``-O2``, but the compile took 101 s (``-O1``) and 137 s
+        (``-O2``) per solver, and the planner builds two (cold and warm) at
+        construction, so it pays only for long missions at one horizon. Off
+        by default; needs a C compiler on ``PATH``.
+    jit_flags : tuple of str
+        Compiler flags with ``jit`` (``-O0`` compiled in 54 s and gained nothing).
 
     Examples
     --------
@@ -84,6 +97,8 @@ class IpoptOptions:
     warm_bound_push: float = 1e-9
     linear_solver: str = "mumps"
     extra: Mapping[str, str | int | float] = field(default_factory=dict)
+    jit: bool = False
+    jit_flags: tuple[str, ...] = ("-O1",)
 
     def __post_init__(self) -> None:
         v.choice("hessian", self.hessian, HESSIANS)
@@ -107,11 +122,17 @@ class IpoptOptions:
                 raise InvalidInputError(f"extra option {k!r} must be a str, int or float, got {val!r}")
             clean[k] = val.item() if isinstance(val, (np.integer, np.floating)) else val
         object.__setattr__(self, "extra", clean)
+        object.__setattr__(self, "jit", v.flag("jit", self.jit))
+        flags = self.jit_flags
+        if isinstance(flags, str) or not all(isinstance(f, str) and f for f in flags):
+            raise InvalidInputError(f"jit_flags must be a tuple of compiler flags (str), got {flags!r}")
+        object.__setattr__(self, "jit_flags", tuple(flags))
 
     def __hash__(self) -> int:
         return hash((self.hessian, self.tol, self.acceptable_tol, self.acceptable_iter, self.max_iter,
                      self.max_wall_time, self.print_level, self.warm_mu_init, self.warm_bound_push,
-                     self.linear_solver, tuple(sorted((k, str(val)) for k, val in self.extra.items()))))
+                     self.linear_solver, tuple(sorted((k, str(val)) for k, val in self.extra.items())),
+                     self.jit, self.jit_flags))
 
     def casadi_options(self, warm: bool = False) -> dict[str, Any]:
         """Return the ``casadi.nlpsol`` option dictionary.
@@ -154,4 +175,7 @@ class IpoptOptions:
             })
         for k, val in self.extra.items():
             o["ipopt." + k] = val
+        if self.jit:
+            jit_options = {"flags": list(self.jit_flags), "verbose": False}
+            o.update({"jit": True, "compiler": "shell", "jit_options": jit_options})
         return o

@@ -1,0 +1,405 @@
+"""The DP search specialised for the common case: one track, the normalised cost, an unmasked map.
+
+:func:`magopt.guidance.planners.dp.kernel.search` serves every option of
+:class:`~magopt.guidance.planners.dp.DPPlanner`; the functions here serve the
+default ones (planning from the belief mean, ``normalize=True``, a map without
+masked cells, and either ``w_obs = 0`` or a per-pose Grammian metric with
+``squash=True`` and ``lie_order=2``) with the option branches out of the hot
+loop. One explicit top-level function per metric and search
+(:data:`~magopt.guidance.planners.dp.levels.LEVELS`, :data:`FULL` and
+:data:`PRUNED`, indexed by :func:`~magopt.guidance.metrics.metric_id`, then
+:data:`GOAL_ONLY`) calls a shared body with literal flags
+(``numba.literally``): numba prunes the other branches before typing and
+compiles, and caches on disk, only the variant a run uses (a default
+``magopt run --planner dp`` compiles ``_levels_neg_logdet`` alone). The
+exhaustive search runs level by level (:mod:`~magopt.guidance.planners.dp.levels`)
+up to ``levels.LEVEL_NODES`` leaf parents and depth first (``_body`` here)
+beyond; the branch and bound is depth first, children best first.
+
+Where the time goes (lab map, H = 5, 5 yaw rates: 781 nodes, 3,905 children).
+Before: 0.63 ms per ``plan()`` on a quiet machine, of which about 0.2 ms Python
+(``information_level`` 40-55 us, ``Unicycle.rollout`` 20-35 us, ``Plan``
+checks 7-14 us, argument assembly and ``stage_weights`` per call) and 0.4 ms in
+the general kernel, where a call of ``eval_point`` per node cost more than
+the rest of the search (the seven-array call, 290 -> 160 us when inlined by
+hand), and the metric's ``log`` and the squashing ``tanh`` per child most of
+the rest. So:
+
+* the children of a node share their position (the unicycle moves along the
+  current heading): the map is read once per node (``locate`` and
+  ``cell_derivatives`` called directly), and the goal term and the pruning
+  bound are computed once per node;
+* headings are carried as ``(cos, sin)`` and rotated by the precomputed action
+  increments, so no trigonometric function is called in the search;
+* at the leaf level the siblings' costs differ only by the metric, a
+  decreasing function of :func:`~magopt.guidance.metrics.metric_order_kernel`:
+  the best leaf is picked by the key and only its metric is evaluated (625
+  instead of 3,125 ``log``/``tanh`` pairs at H = 5);
+* the caller passes preallocated work arrays (no allocation per plan, and no
+  ``np.empty`` to compile), and the kernel returns the predicted states of the
+  best sequence and the metric at its first pose, so ``plan()`` needs no
+  rollout and no numpy metric evaluation;
+* the pruned search bounds the information still to come from the per-cell
+  bound table ``local`` at the child's and at the start's cell (no per-plan
+  Python bound, which cost 70-650 us).
+
+The result is the exact optimum of the same cost as the general kernel
+(``tests/test_dp_kernels.py`` compares both, and the cross-face tests compare
+the planner with the numpy face and brute force).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from magopt.guidance.metrics import metric_kernel, metric_order_kernel
+from magopt.maps._bicubic import cell_derivatives, locate
+
+__all__ = ["FULL", "GOAL_ONLY", "NODE_COLUMNS", "PRUNED", "Result"]
+
+_F = NDArray[np.float64]
+_I = NDArray[np.int64]
+#: What a search returns: ``(best, best_goal, best_obs, nodes, leaves, metric_first)``.
+Result = tuple[float, float, float, int, int, float]
+#: The ``mid`` of the variants without an information term (``w_obs = 0``: no map reads).
+GOAL_ONLY = 4
+# columns of the per-depth node array
+_X, _Y, _C, _S, _D, _CUM, _CG, _CO, _LB = range(9)
+#: Columns of the ``node`` work array, shape ``(H + 1, NODE_COLUMNS)``.
+NODE_COLUMNS = 9
+
+
+@numba.njit(cache=True, nogil=True)
+def _body(  # pragma: no cover - compiled
+    tab: tuple[Any, ...], fb: _F, gb: _F, pose: _F, goal: _F, par: tuple[Any, ...], local: _F,
+    work: tuple[Any, ...], mid: int, pruned: bool,
+) -> Result:
+    # one specialisation per metric and search: the other branches are pruned before typing
+    numba.literally(mid)
+    numba.literally(pruned)
+    ca, sa, acts, speed, dt, ell, tiny, eps, delta2, smooth, center, scale, gw, iw, gsuf, goal_uniform, w_obs = par
+    node, child, iord, ptr, path, out_idx, out_states = work
+    # unpack the tuples once: an element taken in the loop costs a reference count each time
+    bx, by, x_lut, y_lut, inv_w, capped, coef = tab
+    iwx = inv_w[0]
+    iwy = inv_w[1]
+    cpx = capped[0]
+    cpy = capped[1]
+    fx0 = fb[0]
+    fx1 = fb[1]
+    fy0 = fb[2]
+    fy1 = fb[3]
+    gx0 = gb[0]
+    gx1 = gb[1]
+    gy0 = gb[2]
+    gy1 = gb[3]
+    H = out_idx.shape[0]
+    n_a = ca.shape[0]
+    node[0, _X] = pose[0]
+    node[0, _Y] = pose[1]
+    node[0, _C] = math.cos(pose[2])
+    node[0, _S] = math.sin(pose[2])
+    dx = pose[0] - goal[0]
+    dy = pose[1] - goal[1]
+    node[0, _D] = math.sqrt(dx * dx + dy * dy + tiny)
+    node[0, _CUM] = 0.0
+    node[0, _CG] = 0.0
+    node[0, _CO] = 0.0
+    best = np.inf
+    best_g = np.inf
+    best_o = np.inf
+    m_first = np.nan
+    nodes = 0
+    leaves = 0
+    tol = 1e-9
+    sqrt_tiny = math.sqrt(tiny)
+    c0i = 0
+    c0j = 0
+    if pruned and mid != GOAL_ONLY:
+        # stage j lies within j steps of the start: local[H] - local[k] at the start's cell bounds stages k+1..H
+        c0i = locate(bx, x_lut, iwx, cpx, pose[0])
+        c0j = locate(by, y_lut, iwy, cpy, pose[1])
+    k = 0
+    expand = True
+    while True:
+        if expand:
+            expand = False
+            px = node[k, _X] + speed * node[k, _C] * dt
+            py = node[k, _Y] + speed * node[k, _S] * dt
+            nodes += 1
+            feasible = px >= fx0 and px <= fx1 and py >= fy0 and py <= fy1
+            if not feasible:
+                if k == 0:
+                    break
+                k -= 1
+                continue
+            dx = px - goal[0]
+            dy = py - goal[1]
+            dnew = math.sqrt(dx * dx + dy * dy + tiny)
+            gterm = gw[k] * (dnew - node[k, _D]) / ell
+            # the map's cell polynomial at the position clamped to the grid (indexed, not via eval_point:
+            # the call with seven arrays cost more than the polynomial)
+            if mid != GOAL_ONLY:
+                qx = min(max(px, gx0), gx1)
+                qy = min(max(py, gy0), gy1)
+                ci = locate(bx, x_lut, iwx, cpx, qx)
+                cj = locate(by, y_lut, iwy, cpy, qy)
+                ihx = 1.0 / (bx[ci + 1] - bx[ci])
+                ihy = 1.0 / (by[cj + 1] - by[cj])
+                r = cell_derivatives(coef, ci, cj, (qx - bx[ci]) * ihx, (qy - by[cj]) * ihy, ihx, ihy)
+                hx = r[1]
+                hy = r[2]
+                hxx = r[3]
+                hxy = r[4]
+                hyy = r[5]
+            else:
+                hx = hy = hxx = hxy = hyy = 0.0
+            ga0 = hx * hx
+            gb0 = hx * hy
+            gd0 = hy * hy
+            ck = node[k, _C]
+            sk = node[k, _S]
+            if k + 1 == H:
+                # leaf level: the siblings share the goal term; the best has the largest order key
+                kbest = -np.inf
+                abest = 0
+                for a in range(n_a if mid != GOAL_ONLY else 0):
+                    c = ck * ca[a] - sk * sa[a]
+                    s = sk * ca[a] + ck * sa[a]
+                    r0 = ell * (hxx * c + hxy * s)
+                    r1 = ell * (hxy * c + hyy * s)
+                    key = metric_order_kernel(
+                        ga0 + r0 * r0, gb0 + r0 * r1, gd0 + r1 * r1, mid, eps, delta2, smooth
+                    )
+                    if key > kbest:
+                        kbest = key
+                        abest = a
+                c = ck * ca[abest] - sk * sa[abest]
+                s = sk * ca[abest] + ck * sa[abest]
+                r0 = ell * (hxx * c + hxy * s)
+                r1 = ell * (hxy * c + hyy * s)
+                if mid != GOAL_ONLY:
+                    m = metric_kernel(ga0 + r0 * r0, gb0 + r0 * r1, gd0 + r1 * r1, mid, eps, delta2, smooth)
+                    obs = iw[k] * math.tanh((m - center) / scale)
+                else:
+                    m = np.nan
+                    obs = 0.0
+                leaves += n_a
+                newcost = node[k, _CUM] + gterm + obs
+                if newcost < best:
+                    best = newcost
+                    best_g = node[k, _CG] + gterm
+                    best_o = node[k, _CO] + obs
+                    for j in range(k):
+                        out_idx[j] = path[j]
+                    out_idx[k] = abest
+                    if k == 0:
+                        m_first = m
+                if k == 0:
+                    break
+                k -= 1
+                continue
+            # inner node: every child's cost (and its heading), then visit them
+            node[k + 1, _X] = px
+            node[k + 1, _Y] = py
+            node[k + 1, _D] = dnew
+            node[k + 1, _CG] = node[k, _CG] + gterm
+            for a in range(n_a):
+                c = ck * ca[a] - sk * sa[a]
+                s = sk * ca[a] + ck * sa[a]
+                r0 = ell * (hxx * c + hxy * s)
+                r1 = ell * (hxy * c + hyy * s)
+                if mid != GOAL_ONLY:
+                    m = metric_kernel(ga0 + r0 * r0, gb0 + r0 * r1, gd0 + r1 * r1, mid, eps, delta2, smooth)
+                    obs = iw[k] * math.tanh((m - center) / scale)
+                else:
+                    m = np.nan
+                    obs = 0.0
+                child[k, a, 0] = gterm + obs
+                child[k, a, 1] = obs
+                child[k, a, 2] = c
+                child[k, a, 3] = s
+                child[k, a, 4] = m
+                iord[k, a] = a
+            if pruned:
+                # best first (insertion sort, |A| is small) and one bound for all siblings
+                for a in range(1, n_a):
+                    v = iord[k, a]
+                    j = a - 1
+                    while j >= 0 and child[k, iord[k, j], 0] > child[k, v, 0]:
+                        iord[k, j + 1] = iord[k, j]
+                        j -= 1
+                    iord[k, j + 1] = v
+                rr = H - (k + 1)
+                if goal_uniform:
+                    lb = gw[H - 1] * (max(dnew - rr * ell, sqrt_tiny) - dnew) / ell
+                else:
+                    lb = -gsuf[k + 1]
+                if mid != GOAL_ONLY:
+                    ci = locate(bx, x_lut, iwx, cpx, px)
+                    cj = locate(by, y_lut, iwy, cpy, py)
+                    lb += w_obs * max(local[rr, ci, cj], local[H, c0i, c0j] - local[k + 1, c0i, c0j])
+                node[k + 1, _LB] = lb
+            ptr[k] = 0
+
+        if ptr[k] >= n_a:
+            if k == 0:
+                break
+            k -= 1
+            continue
+        a = iord[k, ptr[k]]
+        ptr[k] += 1
+        newcost = node[k, _CUM] + child[k, a, 0]
+        if pruned:
+            if newcost + node[k + 1, _LB] >= best + tol * (1.0 + abs(best)):
+                # siblings share the bound and come in increasing cost
+                ptr[k] = n_a
+                continue
+        path[k] = a
+        node[k + 1, _C] = child[k, a, 2]
+        node[k + 1, _S] = child[k, a, 3]
+        node[k + 1, _CUM] = newcost
+        node[k + 1, _CO] = node[k, _CO] + child[k, a, 1]
+        k += 1
+        expand = True
+    if best < np.inf:
+        if H > 1:
+            m_first = child[0, out_idx[0], 4]
+        # the predicted states of the best sequence, with the arithmetic of Unicycle.rollout
+        x = pose[0]
+        y = pose[1]
+        th = pose[2]
+        out_states[0, 0] = x
+        out_states[0, 1] = y
+        out_states[0, 2] = th
+        for j in range(H):
+            x = x + speed * math.cos(th) * dt
+            y = y + speed * math.sin(th) * dt
+            th = th + acts[out_idx[j]] * dt
+            out_states[j + 1, 0] = x
+            out_states[j + 1, 1] = y
+            out_states[j + 1, 2] = th
+    return best, best_g, best_o, nodes, leaves, m_first
+
+
+
+# One explicit top-level function per variant (numba caches each on its own; a factory's closures
+# would share one cache entry). Arguments (see ``DPPlanner._fast_args``):
+#   tab         BicubicTable.arrays of the map
+#   fb, gb      inner bounds (feasible positions) and grid bounds (evaluation clamp), [x0, x1, y0, y1] m
+#   pose, goal  start [x, y, theta] (m, rad) and goal [x, y] (m)
+#   par         (ca, sa, acts, speed, dt, ell, tiny, eps, delta2, smooth, center, scale, gw, iw, gsuf,
+#               goal_uniform, w_obs): cos and sin of omega dt and the yaw rates omega (n_a,), speed m/s,
+#               step s, step length m, distance smoothing m^2, the metric's regularisation and its
+#               constants, its standardisation, the stage weights (H,), sum(gw[k:]) (H + 1,), whether
+#               gw[1:] are all gw[-1], the information weight (> 0)
+#   local       pruning bounds: per-cell lower bounds of the next R stages (H + 1, ncx, ncy), from the
+#               child's cell and from the start's (ignored by the full search)
+#   work        (node, child, iord, ptr, path, out_idx, out_states): work arrays (H + 1, NODE_COLUMNS),
+#               (H, n_a, 5), (H, n_a) int, (H,) int, (H,) int; out_idx (H,) int receives the best
+#               sequence, out_states (H + 1, 3) its predicted states
+# Returns Result: the weighted cost and terms (inf if nothing is feasible), nodes expanded, leaves
+# evaluated, and the raw metric at the first predicted pose of the best sequence.
+
+
+@numba.njit(cache=True, nogil=True)
+def _full_inv_det(  # pragma: no cover - compiled
+    tab: tuple[Any, ...], fb: _F, gb: _F, pose: _F, goal: _F, par: tuple[Any, ...], local: _F,
+    work: tuple[Any, ...],
+) -> Result:
+    """Exhaustive search with the ``"inv_det"`` metric (arguments: see above)."""
+    return _body(tab, fb, gb, pose, goal, par, local, work, 0, False)  # type: ignore[no-any-return]
+
+
+@numba.njit(cache=True, nogil=True)
+def _full_neg_logdet(  # pragma: no cover - compiled
+    tab: tuple[Any, ...], fb: _F, gb: _F, pose: _F, goal: _F, par: tuple[Any, ...], local: _F,
+    work: tuple[Any, ...],
+) -> Result:
+    """Exhaustive search with the ``"neg_logdet"`` metric (arguments: see above)."""
+    return _body(tab, fb, gb, pose, goal, par, local, work, 1, False)  # type: ignore[no-any-return]
+
+
+@numba.njit(cache=True, nogil=True)
+def _full_trace_inv(  # pragma: no cover - compiled
+    tab: tuple[Any, ...], fb: _F, gb: _F, pose: _F, goal: _F, par: tuple[Any, ...], local: _F,
+    work: tuple[Any, ...],
+) -> Result:
+    """Exhaustive search with the ``"trace_inv"`` metric (arguments: see above)."""
+    return _body(tab, fb, gb, pose, goal, par, local, work, 2, False)  # type: ignore[no-any-return]
+
+
+@numba.njit(cache=True, nogil=True)
+def _full_min_eig(  # pragma: no cover - compiled
+    tab: tuple[Any, ...], fb: _F, gb: _F, pose: _F, goal: _F, par: tuple[Any, ...], local: _F,
+    work: tuple[Any, ...],
+) -> Result:
+    """Exhaustive search with the ``"min_eig"`` metric (arguments: see above)."""
+    return _body(tab, fb, gb, pose, goal, par, local, work, 3, False)  # type: ignore[no-any-return]
+
+
+@numba.njit(cache=True, nogil=True)
+def _pruned_inv_det(  # pragma: no cover - compiled
+    tab: tuple[Any, ...], fb: _F, gb: _F, pose: _F, goal: _F, par: tuple[Any, ...], local: _F,
+    work: tuple[Any, ...],
+) -> Result:
+    """Branch-and-bound search with the ``"inv_det"`` metric (arguments: see above)."""
+    return _body(tab, fb, gb, pose, goal, par, local, work, 0, True)  # type: ignore[no-any-return]
+
+
+@numba.njit(cache=True, nogil=True)
+def _pruned_neg_logdet(  # pragma: no cover - compiled
+    tab: tuple[Any, ...], fb: _F, gb: _F, pose: _F, goal: _F, par: tuple[Any, ...], local: _F,
+    work: tuple[Any, ...],
+) -> Result:
+    """Branch-and-bound search with the ``"neg_logdet"`` metric (arguments: see above)."""
+    return _body(tab, fb, gb, pose, goal, par, local, work, 1, True)  # type: ignore[no-any-return]
+
+
+@numba.njit(cache=True, nogil=True)
+def _pruned_trace_inv(  # pragma: no cover - compiled
+    tab: tuple[Any, ...], fb: _F, gb: _F, pose: _F, goal: _F, par: tuple[Any, ...], local: _F,
+    work: tuple[Any, ...],
+) -> Result:
+    """Branch-and-bound search with the ``"trace_inv"`` metric (arguments: see above)."""
+    return _body(tab, fb, gb, pose, goal, par, local, work, 2, True)  # type: ignore[no-any-return]
+
+
+@numba.njit(cache=True, nogil=True)
+def _pruned_min_eig(  # pragma: no cover - compiled
+    tab: tuple[Any, ...], fb: _F, gb: _F, pose: _F, goal: _F, par: tuple[Any, ...], local: _F,
+    work: tuple[Any, ...],
+) -> Result:
+    """Branch-and-bound search with the ``"min_eig"`` metric (arguments: see above)."""
+    return _body(tab, fb, gb, pose, goal, par, local, work, 3, True)  # type: ignore[no-any-return]
+
+
+
+
+@numba.njit(cache=True, nogil=True)
+def _full_goal(  # pragma: no cover - compiled
+    tab: tuple[Any, ...], fb: _F, gb: _F, pose: _F, goal: _F, par: tuple[Any, ...], local: _F,
+    work: tuple[Any, ...],
+) -> Result:
+    """Exhaustive search without an information term (``w_obs = 0``; arguments: see above)."""
+    return _body(tab, fb, gb, pose, goal, par, local, work, 4, False)  # type: ignore[no-any-return]
+
+
+@numba.njit(cache=True, nogil=True)
+def _pruned_goal(  # pragma: no cover - compiled
+    tab: tuple[Any, ...], fb: _F, gb: _F, pose: _F, goal: _F, par: tuple[Any, ...], local: _F,
+    work: tuple[Any, ...],
+) -> Result:
+    """Branch-and-bound search without an information term (``w_obs = 0``; arguments: see above)."""
+    return _body(tab, fb, gb, pose, goal, par, local, work, 4, True)  # type: ignore[no-any-return]
+
+
+#: Exhaustive searches by :func:`~magopt.guidance.metrics.metric_id`, then :data:`GOAL_ONLY` (arguments: above).
+FULL = (_full_inv_det, _full_neg_logdet, _full_trace_inv, _full_min_eig, _full_goal)
+#: Branch-and-bound searches by :func:`~magopt.guidance.metrics.metric_id`, then :data:`GOAL_ONLY`.
+PRUNED = (_pruned_inv_det, _pruned_neg_logdet, _pruned_trace_inv, _pruned_min_eig, _pruned_goal)
