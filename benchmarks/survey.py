@@ -12,7 +12,12 @@ readings (least-squares fit over the sizes). Run:
     python benchmarks/survey.py            # 1e3, 1e4, 1e5 readings
     python benchmarks/survey.py --sizes 1000000 --no-stderr   # the 1e6-reading target (< 2 min)
     python benchmarks/survey.py --quick    # 1e3, 3e3, 1e4
+    python benchmarks/survey.py --sizes 10000,100000 --no-stderr --reference OSQP   # interleaved vs cvxpy
     python benchmarks/survey.py --sizes 1000,10000 --no-stderr --solver CLARABEL --interpolation bilinear
+
+The default solver is magopt's own (``SCIPY``: preconditioned conjugate gradients on the sparse
+reweighted normal equations); ``--reference OSQP`` also fits every size with the cvxpy solver right
+after it (interleaved, same survey) and prints the time ratio and the largest node difference.
 """
 
 from __future__ import annotations
@@ -50,7 +55,9 @@ def truth_map(side: float) -> mo.MagneticMap:
     return mo.MagneticMap.from_grid(x, x, m, heading_cos=a, heading_sin=b)
 
 
-def run_size(n_readings: int, stderr: bool, solver: str, interpolation: str, rng: int) -> dict[str, Any]:
+def run_size(
+    n_readings: int, stderr: bool, solver: str, interpolation: str, rng: int, reference: str | None = None
+) -> dict[str, Any]:
     side = CELL_M * math.sqrt(n_readings / READINGS_PER_CELL)
     truth = truth_map(side)
     gen = np.random.default_rng(rng)
@@ -62,6 +69,15 @@ def run_size(n_readings: int, stderr: bool, solver: str, interpolation: str, rng
     fit = build_map(survey, cell=CELL_M, stderr=stderr, solver=solver, interpolation=interpolation)
     total = time.perf_counter() - t0
     fitted = fit.map
+    ref: dict[str, Any] = {}
+    if reference:
+        t0 = time.perf_counter()
+        other = build_map(survey, cell=CELL_M, stderr=stderr, solver=reference, interpolation=interpolation)
+        ref = {
+            "ref_total_s": time.perf_counter() - t0,
+            "ref_fit_s": dict(other.timings).get("fit", 0.0),
+            "max_diff_nT": float(np.max(np.abs(other.map.values - fitted.values))),
+        }
     gx, gy = np.meshgrid(fitted.x, fitted.y)
     pts = np.column_stack([gx[fitted.valid], gy[fitted.valid]])
     pts = pts[truth.contains(pts)]
@@ -80,6 +96,7 @@ def run_size(n_readings: int, stderr: bool, solver: str, interpolation: str, rng
         "sigma_hat_nT": fit.noise_sigma,
         "outliers": float(fit.n_outliers),
         "solves": float(fit.solve_count),
+        **ref,
     }
 
 
@@ -99,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sizes", default="1000,10000,100000", help="comma-separated reading counts")
     ap.add_argument("--quick", action="store_true", help="sizes 1000,3000,10000")
     ap.add_argument("--no-stderr", action="store_true", help="skip the per-node standard errors")
-    ap.add_argument("--solver", default="OSQP", help="cvxpy solver: OSQP, CLARABEL or SCS")
+    ap.add_argument("--solver", default="SCIPY", help="SCIPY (magopt's own), or a cvxpy solver: OSQP, CLARABEL, SCS")
+    ap.add_argument("--reference", default=None, help="also fit with this solver (interleaved) and compare")
     ap.add_argument("--interpolation", default="cubic", choices=["cubic", "bilinear"], help="data model")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
@@ -107,7 +125,16 @@ def main(argv: list[str] | None = None) -> int:
     build_map(synthetic_survey(truth_map(2.0), sigma=1.0, rng=0), cell=CELL_M, stderr=False)  # warm-up imports
     rows = []
     for n in tqdm(sizes, desc="survey build", unit="size"):
-        rows.append(run_size(n, not args.no_stderr, args.solver.upper(), args.interpolation, args.seed))
+        rows.append(
+            run_size(
+                n,
+                not args.no_stderr,
+                args.solver.upper(),
+                args.interpolation,
+                args.seed,
+                args.reference.upper() if args.reference else None,
+            )
+        )
     cols = [
         "readings",
         "nodes",
@@ -120,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
         "outliers",
         "status",
     ]
+    if args.reference:
+        cols[-1:-1] = ["ref_total_s", "ref_fit_s", "max_diff_nT"]
     print(
         f"# survey.build_map, cell {CELL_M} m, {READINGS_PER_CELL:g} readings per cell, noise {SIGMA_NT} nT, "
         f"{100 * OUTLIER_FRACTION:g} % outliers, solver {args.solver.upper()}, stderr {not args.no_stderr}, "
@@ -133,11 +162,20 @@ def main(argv: list[str] | None = None) -> int:
         xs = [r["readings"] for r in rows]
         print(f"log-log slope of total time vs readings: {slope(xs, [r['total_s'] for r in rows]):.2f}")
         print(f"log-log slope of fit time vs readings:   {slope(xs, [r['fit_s'] for r in rows]):.2f}")
+    if args.reference:
+        for r in rows:
+            print(
+                f"{r['readings']:.0f} readings: fit {r['fit_s']:.3g} s vs {args.reference.upper()} "
+                f"{r['ref_fit_s']:.3g} s ({r['ref_fit_s'] / r['fit_s']:.1f}x), total {r['total_s']:.3g} vs "
+                f"{r['ref_total_s']:.3g} s, largest node difference {r['max_diff_nT']:.2g} nT"
+            )
     for r in rows:
         if r["readings"] >= 9e5:
             ok = r["total_s"] < TARGET_1E6_S
-            print(f"{r['readings']:.0f} readings in {r['total_s']:.1f} s (target < {TARGET_1E6_S:.0f} s): "
-                  f"{'PASS' if ok else 'FAIL'}")
+            print(
+                f"{r['readings']:.0f} readings in {r['total_s']:.1f} s (target < {TARGET_1E6_S:.0f} s): "
+                f"{'PASS' if ok else 'FAIL'}"
+            )
     print(f"load average (1, 5, 15 min): {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
     return 0
 

@@ -16,10 +16,12 @@ last run is held out; every method maps the other runs and predicts the held-out
 
 Reported: RMS of prediction minus the true field along the held-out run (``rms_true``), and RMS and
 robust RMS (1.4826 MAD) of prediction minus the held-out readings (``rms_read``, ``mad_read``), over
-held-out readings every method predicts. PASS when magopt's ``rms_true`` (default and cv) is at least
-10 % below every baseline's. Run:
+held-out readings every method predicts, as the mean over ``--seeds`` simulated logs (default 5;
+seed ``k`` draws the field and the log) with the spread (standard deviation over seeds) after ``+-``.
+PASS when magopt's mean ``rms_true`` (default and cv) is at least 10 % below every baseline's; the
+per-seed wins (seeds on which it is 10 % below the best baseline of that seed) are printed too. Run:
 
-    python benchmarks/survey_accuracy.py --real /tmp/realdata/test_data_map.mat     # 3 seeds
+    python benchmarks/survey_accuracy.py --real /tmp/realdata/test_data_map.mat     # 5 seeds
     python benchmarks/survey_accuracy.py --seeds 1                                  # synthetic only
 """
 
@@ -153,9 +155,11 @@ def run(truth: mo.MagneticMap, seed: int) -> dict[str, dict[str, float]]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--seeds", type=int, default=5, help="simulated logs per field (mean +- spread over them)")
     ap.add_argument("--real", default=None, help="path of MagNav.jl's test_data_map.mat (measurement only)")
     args = ap.parse_args(argv)
+    if args.seeds < 1:
+        raise SystemExit(f"--seeds must be >= 1, got {args.seeds}")
     fields: dict[str, Callable[[int], mo.MagneticMap]] = {
         "indoor (synthetic)": lambda seed: indoor_field(rng=1000 + seed),
     }
@@ -181,16 +185,27 @@ def main(argv: list[str] | None = None) -> int:
         print("| method | " + " | ".join(cols) + " |")
         print("|---|" + "---|" * len(cols))
         mean = {n: {c: float(np.mean([r[c] for r in rs])) for c in cols} for n, rs in rows.items()}
+        spread = {
+            n: {c: float(np.std([r[c] for r in rs], ddof=1)) if len(rs) > 1 else 0.0 for c in cols}
+            for n, rs in rows.items()
+        }
         for n, m in mean.items():
-            print(f"| {n} | " + " | ".join(f"{m[c]:.4g}" for c in cols) + " |")
-        base = min(m["rms_true"] for n, m in mean.items() if not n.startswith("magopt"))
+            print(f"| {n} | " + " | ".join(f"{m[c]:.4g} +- {spread[n][c]:.2g}" for c in cols) + " |")
+        baselines = [n for n in mean if not n.startswith("magopt")]
+        base = min(mean[n]["rms_true"] for n in baselines)
         for n in ("magopt default", "magopt cv"):
             gain = 1.0 - mean[n]["rms_true"] / base
+            per_seed = [
+                1.0 - rows[n][i]["rms_true"] / min(rows[b][i]["rms_true"] for b in baselines) for i in range(args.seeds)
+            ]
+            wins = sum(g >= 0.10 for g in per_seed)
             ok = gain >= 0.10
             ok_all &= ok
+            seeds_txt = f"{100 * np.mean(per_seed):.1f} +- {100 * np.std(per_seed):.1f} %"
             print(
-                f"{n}: {100 * gain:.1f} % below the best baseline's rms_true (target >= 10 %): "
-                f"{'PASS' if ok else 'FAIL'}"
+                f"{n}: {100 * gain:.1f} % below the best baseline's mean rms_true (target >= 10 %): "
+                f"{'PASS' if ok else 'FAIL'}; per seed {seeds_txt}, "
+                f">= 10 % on {wins} of {args.seeds} seeds"
             )
     print(f"\nload average (1, 5, 15 min): {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
     return 0 if ok_all else 1

@@ -133,6 +133,56 @@ def test_least_squares_matches_sparse_normal_equations(smooth_map):
     np.testing.assert_allclose(fit.map.heading_sin.ravel(), z[2 * k :], atol=2e-3)
 
 
+def _huber_problem(smooth_map, n_out=20, seed=2):
+    s = synthetic_survey(smooth_map, sigma=1.0, headings_deg=(0, 120, 240), jitter=0.05, rng=seed)
+    grid, _ = sv.operators.make_grid(s, 0.25, None)
+    prob = sv.operators.build_problem(grid, s, "cubic", True)
+    lmat = prob.penalty_matrix(Smoothing(1e-2, 0.5, 0.5).as_tuple(), len(s))
+    v = s.value - np.median(s.value)
+    v[np.random.default_rng(seed).choice(v.size, n_out, replace=False)] += 1e4  # gross outliers
+    ref, _, _ = sv.solve.local_reference(s.x, s.y, v)
+    return prob, lmat, v, v - ref
+
+
+@pytest.mark.parametrize("direct", [True, False])
+@pytest.mark.parametrize("threshold", [1.345, None])
+def test_scipy_fit_equals_the_cvxpy_fit(smooth_map, monkeypatch, direct, threshold):
+    # cross-method: magopt's conjugate-gradient Huber fit against Clarabel (interior point) on the same problem,
+    # with the direct preconditioner and with the overlapping tiles (forced small so there are several)
+    from magopt.maps.survey import huber
+
+    monkeypatch.setattr(huber, "TILE_NODES", 5)
+    prob, lmat, v, r0 = _huber_problem(smooth_map)
+    z, iters, status = huber.huber_fit(prob, v, lmat, threshold, r0, direct=direct)
+    zc, _ = sv.solve._cvx_fit(prob.a, v, lmat, threshold, "CLARABEL")
+    assert status == "optimal" and (iters > 0 or (threshold is None and direct))  # lsq: the first step is exact
+
+    def objective(zz):
+        r = v - prob.a @ zz
+        ar = np.abs(r)
+        data = r * r if threshold is None else np.where(ar <= threshold, r * r, 2 * threshold * ar - threshold**2)
+        return float(np.sum(data) + np.sum((lmat @ zz) ** 2))
+
+    assert objective(z) <= objective(zc) * (1 + 1e-9)
+    np.testing.assert_allclose(z, zc, atol=1e-3 * max(1.0, float(np.max(np.abs(zc)))))
+
+
+def test_tiles_approximate_the_inverse_locally(smooth_map, monkeypatch):
+    from magopt.maps.survey import huber
+
+    monkeypatch.setattr(huber, "TILE_NODES", 6)
+    prob, lmat, _, _ = _huber_problem(smooth_map)
+    ltl = (lmat.T @ lmat).tocsr()
+    w = np.ones(prob.a.shape[0])
+    exact, gram = huber.weighted_factor(prob, ltl, w, direct=True)
+    tiles, gram_free = huber.weighted_factor(prob, ltl, w, direct=False)
+    b = np.random.default_rng(0).normal(size=prob.a.shape[1])
+    np.testing.assert_allclose(gram_free @ b, gram @ b, rtol=1e-12, atol=1e-9)
+    x, xt = exact.solve(b), tiles.solve(b)
+    assert rms(xt - x) < 0.2 * rms(x)  # restricted additive Schwarz: close, not exact
+    assert float(b @ tiles.precondition(b)) > 0
+
+
 def test_scattered_readings_without_heading(smooth_map):
     rng = np.random.default_rng(4)
     pos = np.column_stack([rng.uniform(0, 4, 1500), rng.uniform(0, 3, 1500)])

@@ -109,6 +109,47 @@ def test_folds_do_not_leak_along_a_path(log):
         assert lo <= np.median(gaps) <= hi, name
 
 
+def test_a_grid_survey_holds_out_whole_nodes_and_lanes_on_a_lattice_do_not(small_field):
+    from magopt.maps.survey.paths import filled_lattice
+
+    coarse = mo.MagneticMap.from_grid(small_field.x[::5], small_field.y[::5], small_field.values[::5, ::5])
+    grid_s = synthetic_survey(coarse, sigma=5.0, rng=1)  # four headings per node
+    folds, kind = cv_folds(grid_s, path_info(grid_s), 5, np.random.default_rng(0))
+    assert kind == "survey nodes"
+    _, node = np.unique(grid_s.positions, axis=0, return_inverse=True)
+    node = np.asarray(node).ravel()
+    assert all(np.unique(folds[node == j]).size == 1 for j in range(node.max() + 1))  # headings do not leak
+    assert filled_lattice(grid_s.positions, 0.25)
+    # two lanes on the same 0.25 m lattice: a lattice, but not one covering an area
+    x = np.arange(0.0, 4.01, 0.25)
+    lanes = np.concatenate([np.column_stack([x, np.full_like(x, y)]) for y in (0.5, 2.0)])
+    lane_s = Survey(lanes[:, 0], lanes[:, 1], small_field.value(lanes))
+    info = path_info(lane_s)
+    assert info.lattice and not filled_lattice(lane_s.positions, info.d_along)
+    assert cv_folds(lane_s, info, 2, np.random.default_rng(0))[1] != "survey nodes"
+
+
+def test_error_model_grows_with_distance_and_is_opt_in(log):
+    from magopt.maps.survey.error import fit_error_model
+
+    gen = np.random.default_rng(0)
+    d = gen.uniform(0.0, 1.0, 4000)
+    r = gen.normal(0.0, np.sqrt(5.0**2 + (100.0 * d) ** 2))
+    r[:40] = 1e6  # outliers do not inflate it
+    model = fit_error_model(d, r, 5.0)
+    assert model is not None and np.all(np.diff(model.bias_std) >= 0)
+    np.testing.assert_allclose(model(np.array([0.5, 0.85])), [50.0, 85.0], rtol=0.25)
+    assert fit_error_model(d[:10], r[:10], 5.0) is None
+    part = log.subset(log.line < 3)
+    plain = build_map(part, smoothing=Smoothing(1e-2, 1, 1))
+    assert plain.error_model is not None and "not in map.std" in plain.summary()
+    np.testing.assert_array_equal(plain.map.std[plain.map.valid], plain.stderr[plain.map.valid])
+    biased = build_map(part, smoothing=Smoothing(1e-2, 1, 1), std_bias=True)
+    v = biased.map.valid
+    assert np.all(biased.map.std[v] >= biased.stderr[v]) and np.any(biased.map.std[v] > 1.5 * biased.stderr[v])
+    assert "smoothing bias" in biased.map.attrs["std_includes"]
+
+
 def test_default_cell_of_a_log_follows_the_path_spacing(log):
     info = path_info(log)
     fit = build_map(log, stderr=False, holdout=False, smoothing=Smoothing(1e-2, 1, 1))
@@ -130,16 +171,12 @@ def test_holdout_error_predicts_the_error_on_a_new_run(small_field, log):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "known (issue 12, open): on readings taken at lattice nodes with 2 % outliers, cross-validation picks a "
-        "lighter weight than the node default: median error 17.8 vs 30.8 nT, but RMS 706 vs 358 nT against the "
-        "field the survey sampled (overshoot at sharp features between nodes); the three log/scattered surveys agree"
-    ),
-)
 def test_cv_is_never_worse_than_the_default_on_held_out_data(small_field):
-    """Several surveys (a log, scattered readings, readings at nodes): cv within 2 % of the default or better."""
+    """Several surveys (a log, scattered readings, readings at nodes): cv within 2 % of the default or better.
+
+    At lattice nodes with 2 % outliers this failed while cross-validation held out blocks of nodes (it chose
+    the heaviest weight: RMS 747 vs 399 nT between the nodes); it holds out whole nodes now.
+    """
     coarse = mo.MagneticMap.from_grid(small_field.x[::5], small_field.y[::5], small_field.values[::5, ::5])
     gen = np.random.default_rng(5)
     pos = np.column_stack([gen.uniform(0, 4, 1200), gen.uniform(0, 3, 1200)])

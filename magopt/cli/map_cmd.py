@@ -230,7 +230,18 @@ def add_map_build_parser(subparsers: Any) -> argparse.ArgumentParser:
         choices=["cubic", "bilinear"],
         help="how node values give the field at a reading (bilinear: cheaper, less accurate between nodes)",
     )
-    p.add_argument("--solver", default="OSQP", choices=["OSQP", "CLARABEL", "SCS"], type=str.upper, help="cvxpy solver")
+    p.add_argument(
+        "--solver",
+        default="SCIPY",
+        choices=["SCIPY", "OSQP", "CLARABEL", "SCS"],
+        type=str.upper,
+        help="final fit: SCIPY (magopt's own, default; about linear in the readings) or a cvxpy solver",
+    )
+    p.add_argument(
+        "--std-bias",
+        action="store_true",
+        help="add the cross-validated smoothing bias to the map's standard errors (off: measured to hurt the PF)",
+    )
     p.add_argument("--no-stderr", action="store_true", help="skip the per-node standard errors")
     p.add_argument("--seed", type=int, default=0, help="seed of the cross-validation folds and trace probes")
     p.set_defaults(func=run_map_build)
@@ -323,6 +334,7 @@ def run_map_build(args: argparse.Namespace) -> int:
             heading_model=False if args.no_heading else None,
             interpolation=args.interpolation,
             solver=args.solver,
+            std_bias=args.std_bias,
             stderr=not args.no_stderr,
             rng=args.seed,
         )

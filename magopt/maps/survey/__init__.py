@@ -15,7 +15,8 @@ interpolated from its node values (Keys cubic convolution, or bilinear).
 Readings without a heading constrain ``m`` only.
 
 The node values are the minimiser of one sparse convex problem (built from
-``scipy.sparse`` interpolation and difference matrices, solved with cvxpy)::
+``scipy.sparse`` interpolation and difference matrices, solved by
+:func:`~magopt.maps.survey.huber.huber_fit`, or by cvxpy on request)::
 
     J(m, a, b) = 1/N sum_i rho(r_i / s)
                  + sum_f lambda_f / K ||D f / s||^2 + tiny ridge,
@@ -54,10 +55,13 @@ Steps of :func:`build_map`:
 2. the Huber threshold defaults to ``1.345 s`` (95 % Gaussian efficiency);
 3. optionally, ``smoothing="cv"`` picks the weights by k-fold
    cross-validation over readings grouped by position;
-4. the cvxpy fit (OSQP by default: measured fastest here, and as accurate
-   as Clarabel to ~1e-4 noise units); if the noise scale of its residuals
-   differs from the pilot's by more than 25 %, the threshold is updated and
-   the fit repeated once;
+4. the final fit on all readings: preconditioned nonlinear conjugate
+   gradients on the sparse reweighted normal equations
+   (:mod:`~magopt.maps.survey.huber`, ``solver="SCIPY"``, the default; the
+   cvxpy solvers OSQP, Clarabel and SCS reach the same minimum, slower on
+   large surveys); if the noise scale of its residuals differs from the
+   pilot's by more than 25 %, the threshold is updated and the fit repeated
+   once;
 5. diagnostics: residuals, readings flagged as outliers (in Huber's linear
    zone and beyond ``3 s``), per-node standard errors (sandwich covariance,
    estimated by probing), and a node mask: nodes with no reading within
@@ -67,7 +71,9 @@ The package is split by step: :mod:`~magopt.maps.survey.readings` (the
 :class:`Survey` data, CSV, the synthetic survey generator),
 :mod:`~magopt.maps.survey.operators` (node grid, interpolation and difference
 matrices), :mod:`~magopt.maps.survey.solve` (noise scale, pilot and cvxpy
-solves, standard errors), :mod:`~magopt.maps.survey.build` (:func:`build_map`,
+solves, standard errors), :mod:`~magopt.maps.survey.huber` (the final fit
+without cvxpy), :mod:`~magopt.maps.survey.error` (the cross-validated
+smoothing bias), :mod:`~magopt.maps.survey.build` (:func:`build_map`,
 cross-validation, masking), :mod:`~magopt.maps.survey.fit` (options and
 result) and :mod:`~magopt.maps.survey.compare` (map comparison); see
 ``docs/architecture.md``.

@@ -12,13 +12,14 @@ from datetime import datetime, timezone
 from typing import Any, Literal
 
 import numpy as np
-import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from magopt import _validate
 from magopt.errors import InvalidInputError, SurveyError
 from magopt.maps.grid import MagneticMap
+from magopt.maps.survey.error import MapErrorModel, fit_error_model, nearest_distance, nearest_other_fold
 from magopt.maps.survey.fit import CVScore, HoldoutError, Smoothing, SurveyFit
+from magopt.maps.survey.huber import huber_fit, weighted_factor
 from magopt.maps.survey.operators import (
     Interpolation,
     _check_heading_spread,
@@ -28,7 +29,7 @@ from magopt.maps.survey.operators import (
     extent_inside,
     make_grid,
 )
-from magopt.maps.survey.paths import PathInfo, path_info
+from magopt.maps.survey.paths import PathInfo, filled_lattice, path_info
 from magopt.maps.survey.paths import cv_folds as assign_folds
 from magopt.maps.survey.readings import Survey, _readonly
 from magopt.maps.survey.solve import (
@@ -172,11 +173,12 @@ def build_map(
     mask_radius: float | None = None,
     heading_model: bool | None = None,
     interpolation: Interpolation = "cubic",
-    solver: str = "OSQP",
+    solver: str = "SCIPY",
     cv_folds: int = 5,
     cv_grid: Sequence[float] = DEFAULT_CV_GRID,
     holdout: bool = True,
     stderr: bool = True,
+    std_bias: bool = False,
     rng: RngLike = 0,
 ) -> SurveyFit:
     """Fit a :class:`~magopt.maps.grid.MagneticMap` (and heading model) to scattered survey readings.
@@ -207,8 +209,10 @@ def build_map(
         by cross-validation over held-out path segments or spatial blocks;
         ``"auto"`` (default) is ``"cv"`` for a survey along paths or at
         scattered positions and ``Smoothing()`` for a survey at the nodes of
-        a lattice (``m=1e-4``: barely smooths the anomaly, as readings at
-        nodes resolve sharp features; ``a=b=0.3``: the heading coefficients
+        a lattice covering an area (most nodes have 3-4 read neighbours; lanes
+        of a log that happen to sit on a lattice are cross-validated):
+        ``m=1e-4`` barely smooths the anomaly, as readings at nodes resolve
+        sharp features; ``a=b=0.3``: the heading coefficients
         vary slowly, and smoothing them exposes outliers when a node has
         only a few headings).
     loss : {"huber", "lsq"}, optional
@@ -231,10 +235,14 @@ def build_map(
         second-order: between nodes it errs by about ``cell^2 / 8`` times the
         field's curvature, which for scattered readings shows as a bias of
         the node values). Readings exactly at nodes see one node either way.
-    solver : {"OSQP", "CLARABEL", "SCS"}, optional
-        cvxpy solver of the final fit (all ship with cvxpy). OSQP is the
-        fastest measured on this problem; Clarabel (interior point) is more
-        accurate and slower.
+    solver : {"SCIPY", "OSQP", "CLARABEL", "SCS"}, optional
+        Solver of the final fit. ``"SCIPY"`` (default, no cvxpy needed):
+        :func:`~magopt.maps.survey.huber.huber_fit`, preconditioned
+        nonlinear conjugate gradients on the sparse reweighted normal
+        equations, about linear in the readings (``benchmarks/survey.py``:
+        4-5x faster than OSQP at 1e4-1e5 readings). The others solve the same problem with cvxpy
+        (OSQP, Clarabel or SCS; the optional extra ``survey``): slower on
+        large surveys (OSQP grows as readings^1.4), kept as a cross-check.
     cv_folds : int, optional
         Folds of the cross-validation (held-out units: path segments or
         spatial blocks of two across-path spacings).
@@ -247,6 +255,15 @@ def build_map(
         Compute per-node standard errors (two sparse solves per probe
         colour; about as costly as the fit on large grids); they are stored
         in the map (``fit.map.std``, ``fit.map.value_std``).
+    std_bias : bool, optional
+        Add the smoothing bias measured by the cross-validation (versus the
+        distance to the nearest reading, ``fit.error_model``) to the map's
+        standard errors: ``map.std = sqrt(stderr^2 + b(d)^2)``. Off by
+        default: on the cross-validated lane survey of the filter acceptance
+        test it made the particle filter with ``map_std=True`` 8x worse
+        (RMSE 0.50 vs 0.062 m): the model, measured on held-out path
+        blocks (predicted from one side), overstated the error between
+        lanes (predicted from both sides) about fivefold. The model is measured either way (with ``stderr``).
     rng : numpy.random.Generator or int or None, optional
         Randomness of the fold assignment and trace probes; the default seed
         makes builds reproducible.
@@ -322,7 +339,8 @@ def build_map(
     t0 = time.perf_counter()
     mode = sm_given if isinstance(sm_given, str) else "given"
     if mode == "auto":
-        mode = "given" if info.lattice else "cv"
+        # the node default only for a survey at the nodes of a lattice covering an area, not lanes that sit on one
+        mode = "given" if info.lattice and filled_lattice(s.positions, info.d_along) else "cv"
     base = sm_given if isinstance(sm_given, Smoothing) else Smoothing()
     ref, spread, scale0 = local_reference(s.x, s.y, v_raw)
     floor = SIGMA_FLOOR * max(float(np.std(np.clip(v_raw, *np.percentile(v_raw, [1, 99])))), 1e-300)
@@ -352,6 +370,8 @@ def build_map(
     held: HoldoutError | None = None
     chosen = base
     folds: NDArray[np.int64] | None = None
+    d_held: NDArray[np.float64] | None = None
+    r_best = np.zeros(0)
     if mode == "cv" or holdout:
         t0 = time.perf_counter()
         sub = s.subset(pilot_keep) if pilot_grid is not grid else s
@@ -380,6 +400,7 @@ def build_map(
         if mode == "cv":
             cv_scores = scores
         r_best = res[best]
+        d_held = nearest_other_fold(sub.positions, folds)  # what each held-out reading's fit saw
         held = HoldoutError(
             rms=float(np.sqrt(np.mean(r_best**2))),
             robust_rms=_robust_sigma(r_best, 0.0),
@@ -390,19 +411,25 @@ def build_map(
         )
         timings.append(("cross-validation", time.perf_counter() - t0))
 
-    # 3. the cvxpy fit (in units of the noise scale), refit once if the noise scale moved
+    # 3. the final fit on all readings (in units of the noise scale), refit once if the noise scale moved
     t0 = time.perf_counter()
     lmat = prob.penalty_matrix(chosen.as_tuple(), n)
+    ltl = (lmat.T @ lmat).tocsr()
     sigma_fit = sigma
+    start = v_nt - (pilot_pred if pilot_grid is grid else ref)  # robust starting residuals, nT
     for attempt in range(2):
         thr = threshold(sigma_fit)
         thr_s = None if thr is None else thr / sigma_fit
-        z, status = _cvx_fit(a, v_nt / sigma_fit, lmat, thr_s, solver_name)
+        if solver_name == "SCIPY":
+            z, iters, status = huber_fit(prob, v_nt / sigma_fit, lmat, thr_s, start / sigma_fit)
+            status = f"{status}, {iters} iterations"
+        else:
+            z, status = _cvx_fit(a, v_nt / sigma_fit, lmat, thr_s, solver_name)
         solves += 1
         r = v_nt / sigma_fit - a @ z
+        start = r * sigma_fit
         omega = np.ones(n) if thr_s is None else (np.abs(r) <= thr_s).astype(float)
-        h_in = (a.T @ sp.diags(omega) @ a).tocsr()
-        lu = prob.factor(h_in + lmat.T @ lmat)
+        lu, h_in = weighted_factor(prob, ltl, omega)
         p_eff = _hat_trace(lu, h_in, a.shape[1], gen)
         sigma_est = sigma_fit * _robust_sigma(r, p_eff)  # ~0 for noise-free data
         sigma = max(sigma_est, floor)
@@ -423,7 +450,8 @@ def build_map(
     hs = zs[2 * k :].reshape(shape) if fields == 3 else None
     flag_thr = OUTLIER_K * sigma if thr is None else max(thr, OUTLIER_K * sigma)
     outliers = np.abs(residuals) > flag_thr if flag_thr > 0 else np.zeros(n, dtype=bool)
-    se_m = se_h = None
+    se_m = se_h = map_se = None
+    error_model: MapErrorModel | None = None
     if stderr:
         # variance of the loss gradient per reading (Huber 1981, sec. 7.6): the noise variance for least
         # squares; the mean squared clipped residual, corrected for the fitted degrees of freedom, for Huber
@@ -433,6 +461,12 @@ def build_map(
             psi2 = np.full(n, float(np.mean(np.clip(r, -thr_s, thr_s) ** 2)) / max(1.0 - p_eff / n, 1.0 / n))
         se = _node_stderr(lu, prob, psi2, grid) * sigma_fit
         se_m = se[:k].reshape(shape)
+        if d_held is not None:  # add the smoothing bias measured by the cross-validation
+            error_model = fit_error_model(d_held, r_best, float(sigma_est))
+        if error_model is not None and std_bias:
+            gxy = np.column_stack([c.ravel() for c in np.meshgrid(grid.x, grid.y)])
+            b = error_model(nearest_distance(gxy, np.unique(s.positions, axis=0))).reshape(shape)
+            map_se = np.sqrt(se_m**2 + b**2)
         if fields == 3:
             se_h = np.stack([se[k : 2 * k].reshape(shape), se[2 * k :].reshape(shape)])
     radius = _default_mask_radius(grid, s.x, s.y, info) if mask_radius is None else float(mask_radius)
@@ -480,6 +514,11 @@ def build_map(
         attrs["huber_nT"] = float(thr)
     if held is not None:
         attrs.update(cv_folds=held.folds, cv_kind=held.kind, cv_rms_nT=held.rms, cv_robust_rms_nT=held.robust_rms)
+    if map_se is not None and error_model is not None and std_bias:
+        attrs.update(
+            std_includes="noise propagation and smoothing bias (cross-validated vs distance to the nearest reading)",
+            std_bias_max_nT=float(error_model.bias_std[-1]),
+        )
     fitted = MagneticMap.from_grid(
         grid.x,
         grid.y,
@@ -489,7 +528,7 @@ def build_map(
         heading_sin=hs,
         mask=valid,
         attrs=attrs,
-        std=se_m,
+        std=se_m if map_se is None else map_se,
     )
     timings.append(("diagnostics", time.perf_counter() - t0))
     return SurveyFit(
@@ -515,4 +554,5 @@ def build_map(
         solve_count=solves,
         timings=tuple(timings),
         holdout=held,
+        error_model=error_model,
     )

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from magopt.errors import InvalidInputError
 from magopt.maps.grid import MagneticMap
+from magopt.maps.survey.error import MapErrorModel
 
 __all__ = ["CVScore", "HoldoutError", "Smoothing", "SurveyFit"]
 
@@ -160,7 +161,8 @@ class SurveyFit:
         Cross-validation scores when ``smoothing="cv"``.
     stderr : ndarray, shape (ny, nx), or None
         Per-node standard error of ``m`` from noise propagation, nT
-        (excludes smoothing bias); ``None`` when not computed.
+        (excludes smoothing bias: ``map.std`` adds it, see ``error_model``);
+        ``None`` when not computed.
     heading_stderr : ndarray, shape (2, ny, nx), or None
         Standard errors of ``a`` and ``b``, nT.
     effective_parameters : float
@@ -184,6 +186,12 @@ class SurveyFit:
     holdout : HoldoutError or None
         Expected error on held-out paths with the weights used (``None`` when
         ``holdout=False`` and no cross-validation ran).
+    error_model : MapErrorModel or None
+        Smoothing-bias standard error versus the distance to the nearest
+        reading, measured by the cross-validation
+        (:mod:`magopt.maps.survey.error`); with ``std_bias=True`` the map's
+        standard errors are ``sqrt(stderr^2 + b(d)^2)`` (``map.std``).
+        ``None`` without cross-validation or standard errors.
     """
 
     map: MagneticMap
@@ -208,6 +216,7 @@ class SurveyFit:
     solve_count: int
     timings: tuple[tuple[str, float], ...] = field(default=())
     holdout: HoldoutError | None = None
+    error_model: MapErrorModel | None = None
 
     @property
     def n_outliers(self) -> int:
@@ -250,6 +259,13 @@ class SurveyFit:
         if self.stderr is not None:
             se = self.stderr[valid]
             lines.append(f"std error:  m median {np.median(se):.3g} {u}, max {np.max(se):.3g} {u} (valid nodes)")
+        if self.error_model is not None:
+            e = self.error_model
+            lines.append(
+                f"map bias:   {e.bias_std[0]:.3g}-{e.bias_std[-1]:.3g} {u} at {e.distance[0]:.3g}-"
+                f"{e.distance[-1]:.3g} m from a reading (cross-validated"
+                + ("; in map.std)" if self.map.attrs.get("std_includes") else "; not in map.std)")
+            )
         if self.holdout is not None:
             h = self.holdout
             lines.append(

@@ -35,7 +35,16 @@ from numpy.typing import NDArray
 from magopt.errors import SurveyError
 from magopt.maps.survey.readings import Survey
 
-__all__ = ["BLOCK_FACTOR", "JUMP_FACTOR", "ORDER_FACTOR", "SEGMENT_STEPS", "PathInfo", "cv_folds", "path_info"]
+__all__ = [
+    "BLOCK_FACTOR",
+    "JUMP_FACTOR",
+    "ORDER_FACTOR",
+    "SEGMENT_STEPS",
+    "PathInfo",
+    "cv_folds",
+    "filled_lattice",
+    "path_info",
+]
 
 ORDER_FACTOR = 3.0  # file order is a log when consecutive steps are this close to the nearest-neighbour spacing
 JUMP_FACTOR = 10.0  # a step longer than this many median steps starts a new segment
@@ -207,10 +216,51 @@ def _on_lattice(pts: NDArray[np.float64], step: float) -> bool:
     return bool(np.median(np.abs(q - np.round(q))) < 0.05)
 
 
+def filled_lattice(pts: NDArray[np.float64], step: float) -> bool:
+    """Whether lattice positions cover an area: most have at least 3 of their 4 lattice neighbours read.
+
+    A grid survey does (interior nodes 4, edges 3); lanes of a log that
+    happen to sit on a lattice do not (2 along the lane), and holding out
+    single positions of them would leak along the lane.
+
+    Parameters
+    ----------
+    pts : ndarray, shape (N, 2)
+        Positions on a lattice of ``step``, metres.
+    step : float
+        Lattice step, metres (``> 0``).
+
+    Returns
+    -------
+    bool
+        Whether the median position has 3 or 4 read lattice neighbours.
+    """
+    u = np.unique(np.round((pts - pts.min(axis=0)) / step).astype(np.int64), axis=0)
+    width = int(u[:, 0].max()) + 3
+    key = set(((u[:, 1] + 1) * width + u[:, 0] + 1).tolist())
+    base = (u[:, 1] + 1) * width + u[:, 0] + 1
+    count = sum(
+        np.fromiter((int(b) in key for b in base + off), dtype=bool, count=base.size).astype(int)
+        for off in (1, -1, width, -width)
+    )
+    return bool(np.median(count) >= 3)
+
+
 def cv_folds(
     s: Survey, info: PathInfo, k: int, gen: np.random.Generator, min_block: float = 0.0
 ) -> tuple[NDArray[np.int64], str]:
     """Assign readings to ``k`` cross-validation folds that cannot leak along a path.
+
+    A log along paths is held out by path segments, scattered readings by
+    spatial blocks; a survey at the nodes of a lattice that covers an area
+    (most nodes have 3 or 4 read neighbours) by whole nodes (all
+    readings at a position together, so repeated headings do not leak). At
+    nodes, the map is used between neighbouring nodes that were all read, and
+    a held-out node (its neighbours kept) is the situation cross-validation
+    must score: a held-out block of nodes is a hole a lattice survey does not
+    have, and it rewards the smoothing that fills holes (measured: on a
+    lattice survey of a sharp field, block folds chose the heaviest weight
+    tried, 1.9x the default's error between the nodes; node folds the default).
 
     Parameters
     ----------
@@ -231,13 +281,24 @@ def cv_folds(
     folds : ndarray of int, shape (N,)
         Fold of each reading.
     kind : str
-        ``"path segments"`` or ``"spatial blocks"``, with the block length.
+        ``"path segments"`` or ``"spatial blocks"``, with the block length, or
+        ``"survey nodes"``.
 
     Raises
     ------
     SurveyError
         Fewer than ``k`` groups (the survey is too small to cross-validate).
     """
+    if info.lattice and filled_lattice(s.positions, info.d_along):
+        _, group = np.unique(s.positions, axis=0, return_inverse=True)
+        group = np.asarray(group).ravel()
+        ngroups = int(group.max()) + 1
+        if ngroups < k:
+            raise SurveyError(
+                f"cross-validation needs at least {k} held-out survey nodes, the survey has {ngroups}; "
+                "use fewer folds or give the smoothing weights"
+            )
+        return (gen.permutation(ngroups) % k)[group].astype(np.int64), "survey nodes"
     block = max(info.block, min_block)
     for _ in range(8):  # a small survey: halve the held-out unit until there are k of them
         if info.along_paths:

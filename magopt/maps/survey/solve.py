@@ -14,7 +14,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from magopt.errors import SolverError
-from magopt.maps.survey.operators import _Factor, _Grid, _Problem
+from magopt.maps.survey.operators import _Grid, _Problem
 from magopt.maps.survey.readings import Survey
 
 __all__ = [
@@ -36,7 +36,7 @@ SIGMA_FLOOR = 1e-4  # working noise scale >= this fraction of the readings' spre
 PILOT_READINGS = 20_000  # the pilot noise-scale fit runs on a window of about this many readings
 PILOT_ITERS = 8  # reweighting steps of the robust pilot
 LOCAL_K = 8  # neighbours of a reading's local reference
-_SOLVERS = ("OSQP", "CLARABEL", "SCS")
+_SOLVERS = ("SCIPY", "OSQP", "CLARABEL", "SCS")
 
 
 # ---------------------------------------------------------------------------- solves
@@ -48,8 +48,8 @@ def _robust_sigma(r: NDArray[np.float64], p_eff: float) -> float:
     return MAD_TO_SIGMA * mad / math.sqrt(dof)
 
 
-def _hat_trace(lu: _Factor, gram: sp.spmatrix, nz: int, gen: np.random.Generator) -> float:
-    """Hutchinson estimate of ``tr(S^-1 G)`` (Rademacher probes)."""
+def _hat_trace(lu: Any, gram: Any, nz: int, gen: np.random.Generator) -> float:
+    """Hutchinson estimate of ``tr(S^-1 G)`` (Rademacher probes; ``lu.solve`` and ``gram @`` take column blocks)."""
     u = gen.choice([-1.0, 1.0], size=(nz, TRACE_PROBES))
     y = lu.solve(np.asarray(gram @ u))
     return float(np.mean(np.sum(u * y, axis=0)))
@@ -246,7 +246,7 @@ def _cvx_fit(
 
 
 def _node_stderr(
-    lu: _Factor,
+    lu: Any,
     prob: _Problem,
     psi2: NDArray[np.float64],
     grid: _Grid,
