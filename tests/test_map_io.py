@@ -276,6 +276,13 @@ def test_package_imports_without_optional_extras() -> None:
         "    dask_client('tcp://localhost:1')\n"
         "except ImportError as e:\n"
         "    print(e)\n"
+        "from magopt.maps import survey\n"
+        "s = survey.synthetic_survey(m, nodes=0.5, sigma=5.0, rng=0)\n"
+        "print('built', survey.build_map(s, cell=0.5, smoothing=survey.Smoothing()).map.shape)\n"
+        "try:\n"
+        "    survey.build_map(s, cell=0.5, smoothing=survey.Smoothing(), solver='OSQP')\n"
+        "except ImportError as e:\n"
+        "    print(e)\n"
         "from magopt.cli import main\n"
         "print('exit', main(['run', '--steps', '2', '--particles', '50']))\n"
     )
@@ -283,4 +290,5 @@ def test_package_imports_without_optional_extras() -> None:
     out = proc.stdout
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "magopt[control]" in out and "magopt[geo]" in out and "magopt[dask]" in out
+    assert "built" in out and "magopt[survey]" in out  # the default solver needs no cvxpy; OSQP names the extra
     assert "exit 0" in out

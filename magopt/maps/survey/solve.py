@@ -230,7 +230,9 @@ def _cvx_fit(
     try:  # 14A: cvxpy is the optional extra `survey`
         import cvxpy as cp
     except ImportError as exc:
-        raise ImportError("building maps from surveys needs cvxpy: pip install 'magopt[survey]'") from exc
+        raise ImportError(
+            f"solver={solver!r} needs cvxpy: pip install 'magopt[survey]' (the default solver 'SCIPY' does not)"
+        ) from exc
 
     z = cp.Variable(a.shape[1])
     r = a @ z - v
