@@ -34,7 +34,7 @@ from magopt.estimation.vehicle import wrap_angle
 if TYPE_CHECKING:
     from magopt.guidance.problem import GuidanceProblem
 
-__all__ = ["heading_error", "map_centre", "nearest_to_centre", "pursuit", "turn_back", "unicycle_step"]
+__all__ = ["heading_error", "map_centre", "nearest_to_centre", "pursuit", "turn_back", "unicycle_step", "write_rollout"]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -58,6 +58,33 @@ def unicycle_step(  # pragma: no cover - compiled
         The next pose (the translation uses the current heading).
     """
     return x + speed * math.cos(theta) * dt, y + speed * math.sin(theta) * dt, theta + omega * dt
+
+
+@numba.njit(cache=True, nogil=True)
+def write_rollout(  # pragma: no cover - compiled
+    pose: NDArray[np.float64], omegas: NDArray[np.float64], idx: NDArray[np.int64], speed: float, dt: float,
+    out: NDArray[np.float64],
+) -> None:
+    """Write the noise-free poses of a yaw-rate sequence (compiled; the arithmetic of :meth:`Unicycle.rollout`).
+
+    Parameters
+    ----------
+    pose : ndarray, shape (3,)
+        Start pose ``[x, y, theta]``, metres and radians.
+    omegas : ndarray, shape (n_a,)
+        The yaw rates of the action set, rad/s.
+    idx : ndarray of int, shape (H,)
+        The sequence, as indices into ``omegas``.
+    speed, dt : float
+        Forward speed (m/s) and step (s).
+    out : ndarray, shape (H + 1, 3)
+        Receives the start pose and the ``H`` poses after it.
+    """
+    x, y, th = pose[0], pose[1], pose[2]
+    out[0, 0], out[0, 1], out[0, 2] = x, y, th
+    for j in range(idx.shape[0]):
+        x, y, th = unicycle_step(x, y, th, omegas[idx[j]], speed, dt)
+        out[j + 1, 0], out[j + 1, 1], out[j + 1, 2] = x, y, th
 
 
 def map_centre(problem: GuidanceProblem) -> NDArray[np.float64]:

@@ -58,6 +58,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from magopt.guidance.metrics import metric_kernel, metric_order_kernel
+from magopt.guidance.planners.steering import write_rollout
 from magopt.maps._bicubic import cell_derivatives, locate
 
 __all__ = ["FULL", "GOAL_ONLY", "NODE_COLUMNS", "PRUNED", "Result"]
@@ -270,20 +271,7 @@ def _body(  # pragma: no cover - compiled
     if best < np.inf:
         if H > 1:
             m_first = child[0, out_idx[0], 4]
-        # the predicted states of the best sequence, with the arithmetic of Unicycle.rollout
-        x = pose[0]
-        y = pose[1]
-        th = pose[2]
-        out_states[0, 0] = x
-        out_states[0, 1] = y
-        out_states[0, 2] = th
-        for j in range(H):
-            x = x + speed * math.cos(th) * dt
-            y = y + speed * math.sin(th) * dt
-            th = th + acts[out_idx[j]] * dt
-            out_states[j + 1, 0] = x
-            out_states[j + 1, 1] = y
-            out_states[j + 1, 2] = th
+        write_rollout(pose, acts, out_idx, speed, dt, out_states)  # the predicted states of the best sequence
     return best, best_g, best_o, nodes, leaves, m_first
 
 

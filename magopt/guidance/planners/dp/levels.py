@@ -20,6 +20,7 @@ import numpy as np
 
 from magopt.guidance.metrics import metric_kernel, metric_order_kernel
 from magopt.guidance.planners.dp.fast import _C, _CG, _CO, _CUM, _D, _F, _I, _S, _X, _Y, GOAL_ONLY, Result
+from magopt.guidance.planners.steering import write_rollout
 from magopt.maps._bicubic import cell_derivatives, locate
 
 __all__ = ["LEVELS", "LEVEL_NODES"]
@@ -166,19 +167,7 @@ def _level_body(  # pragma: no cover - compiled
             q //= n_a
         if H > 1:
             m_first = first[out_idx[0]]
-        x = pose[0]
-        y = pose[1]
-        th = pose[2]
-        out_states[0, 0] = x
-        out_states[0, 1] = y
-        out_states[0, 2] = th
-        for j in range(H):
-            x = x + speed * math.cos(th) * dt
-            y = y + speed * math.sin(th) * dt
-            th = th + acts[out_idx[j]] * dt
-            out_states[j + 1, 0] = x
-            out_states[j + 1, 1] = y
-            out_states[j + 1, 2] = th
+        write_rollout(pose, acts, out_idx, speed, dt, out_states)
     return best, best_g, best_o, nodes, leaves, m_first
 
 
