@@ -11,11 +11,15 @@
 
 Both are checked to find the optimum of ``DPPlanner(search="full")`` (cost and sequence).
 ``DPPlanner.plan`` is timed with a point belief (a pose), *including* its Python overhead,
-interleaved with the compiled reference on the same starts in the same process.
+interleaved with the compiled reference on the same starts in the same process: the
+exhaustive search (``search="full"``, the same work as the reference) and the planner as a
+user gets it (``search="auto"``, at H = 5 the exact branch and bound, checked to return the
+same optimum).
 
 Run: ``python benchmarks/dp.py [--quick] [--map lab]``. Targets (PASS/FAIL table at the end):
-H = 5 with 5 actions <= 2x the compiled reference and >= 500x the naive recursion; pruned
-H = 8 (5 actions) <= 5 ms per step. A scale table (H = 3..10; full up to 5^8 leaves, pruned
+H = 5 with 5 actions: the exhaustive plan() <= 2x the compiled reference, the default plan()
+<= 2x the reference and >= 500x the naive recursion; pruned H = 8 (5 actions) <= 5 ms per step.
+A scale table (H = 3..10; full up to 5^8 leaves, pruned
 at every horizon) shows how the cost grows.
 """
 
@@ -291,6 +295,9 @@ def main() -> None:
     check_same(dp5, ref5, starts)
     reps5 = 400 if args.quick else 2000
     t_dp5, t_ref5 = interleaved(dp5, ref5, starts, reps5)
+    auto5 = DPPlanner(base, actions_deg=ACTIONS)  # the default search
+    check_same(auto5, ref5, starts)
+    t_auto5, t_ref5b = interleaved(auto5, ref5, starts, reps5)
 
     # scale table, 5 actions
     rows = []
@@ -340,14 +347,21 @@ def main() -> None:
         print(f"  H={h}: {t * 1e3:.1f} ms/step")
     t_pr8 = next(tp for h, s, _, tp, _ in rows if (h, s) == (8, "pruned"))
     ratio = t_dp5 / t_ref5
-    speedup = naive[5] / t_dp5
-    print(f"\ntargets (H5: {reps5} interleaved plans; plan() with a point belief, overhead included):")
-    print(f"  {'target':<44} {'measured':>22} {'':>5}")
+    ratio_auto = t_auto5 / t_ref5b
+    speedup = naive[5] / t_auto5
+    print(f"\ntargets (H5: {reps5} interleaved plans; plan() with a point belief, overhead included;"
+          f" default = search={auto5.search!r} -> {auto5.effective_search!r}):")
+    print(f"  {'target':<44} {'measured':>24} {'':>5}")
     print(f"  {'H5 |A|5 full plan() <= 2x compiled reference':<44} "
-          f"{f'{t_dp5 * 1e3:.3f} / {t_ref5 * 1e3:.3f} ms = {ratio:.2f}x':>22} {'PASS' if ratio <= 2.0 else 'FAIL':>5}")
-    print(f"  {'H5 |A|5 full plan() >= 500x naive':<44} {f'{speedup:.0f}x':>22} "
+          f"{f'{t_dp5 * 1e3:.3f} / {t_ref5 * 1e3:.3f} ms = {ratio:.2f}x':>24} {'PASS' if ratio <= 2.0 else 'FAIL':>5}")
+    print(f"  {'H5 |A|5 default plan() <= 2x compiled ref.':<44} "
+          f"{f'{t_auto5 * 1e3:.3f} / {t_ref5b * 1e3:.3f} ms = {ratio_auto:.2f}x':>24} "
+          f"{'PASS' if ratio_auto <= 2.0 else 'FAIL':>5}")
+    print(f"  {'H5 |A|5 default plan() >= 500x naive':<44} "
+          f"{f'{naive[5] * 1e3:.1f} / {t_auto5 * 1e3:.3f} ms = {speedup:.0f}x':>24} "
           f"{'PASS' if speedup >= 500 else 'FAIL':>5}")
-    print(f"  {'H8 |A|5 pruned plan() <= 5 ms':<44} {f'{t_pr8 * 1e3:.2f} ms':>22} "
+    print(f"  ({'exhaustive plan() vs naive, for comparison':<42} {f'{naive[5] / t_dp5:.0f}x':>24})")
+    print(f"  {'H8 |A|5 pruned plan() <= 5 ms':<44} {f'{t_pr8 * 1e3:.2f} ms':>24} "
           f"{'PASS' if t_pr8 <= 5e-3 else 'FAIL':>5}")
     print(f"load average after: {os.getloadavg()}")
 

@@ -22,7 +22,12 @@ Searches (all exact):
   ``"full"``. Pruning is strong when the goal term dominates and weak where
   the information term is large and flat (the vehicle circling an informative
   spot), where it can approach the full tree.
-* ``"auto"`` (default) — ``"full"`` up to 5^6 leaves, else ``"pruned"``.
+* ``"auto"`` (default) — ``"full"`` up to 5^4 leaves, else ``"pruned"`` (up
+  to 5^6 leaves with ``metric="fisher"`` or ``belief_mode="expected"``, where
+  the bound costs more than it saves on small trees). Measured on every
+  built-in map, a rough masked map and a real survey window: from the mean
+  with a Grammian metric the pruned search takes 0.8-1.1x the full one's time
+  at 5^4 leaves and 0.1-0.8x at 5^5.
 
 Both searches run in compiled kernels: :mod:`~magopt.guidance.planners.dp.fast`
 (one variant per metric, for the default options: planning from the mean,

@@ -30,7 +30,13 @@ SEARCHES: tuple[str, ...] = ("auto", "full", "pruned")
 #: Allowed ``belief_mode`` values.
 BELIEF_MODES: tuple[str, ...] = ("mean", "expected")
 
-_AUTO_FULL_LEAVES = 5**6
+#: ``search="auto"``: leaves up to which the exhaustive search is used. Measured (``plan()`` of both on 24
+#: random states of the five built-in maps, a rough masked map and a real survey window, four W_obs, four
+#: Grammian metrics, 3/5/7 yaw rates): planning from the mean with a Grammian metric, branch and bound is
+#: as fast at 5^4 leaves (0.8-1.1x) and faster beyond (0.1-0.8x at 5^5); with ``"fisher"`` or
+#: ``belief_mode="expected"`` its bound costs more than it saves up to 5^5 (1.1-1.4x) and pays from 5^6.
+_AUTO_FULL_LEAVES = 5**4
+_AUTO_FULL_LEAVES_HEAVY = 5**6
 # --- issue 13: work budget
 #: Default work budget of a plan: sequences (leaves x tracks) a search may have to evaluate in the worst case.
 #: 5^10: measured 3.3 s for an exhaustive and 0.6 s for a pruned search at H = 10 on 5 yaw rates (lab map,
@@ -136,7 +142,9 @@ class DPPlanner(Planner):
     def effective_search(self) -> str:
         """The search actually used: ``"full"`` or ``"pruned"``."""
         if self.search == "auto":
-            return "full" if self.actions.size ** self.problem.horizon <= _AUTO_FULL_LEAVES else "pruned"
+            heavy = self.belief_mode == "expected" or self.problem.metric == "fisher"
+            limit = _AUTO_FULL_LEAVES_HEAVY if heavy else _AUTO_FULL_LEAVES
+            return "full" if self.actions.size ** self.problem.horizon <= limit else "pruned"
         return self.search
 
     # --- issue 13: work budget
