@@ -26,6 +26,9 @@ Targets (measured side by side in this run):
    (``batched_grid_eer`` below: the same diffusion, map reads, 6-sigma cut and trapezoid rule,
    written for speed), timed interleaved with the planner in this process.
 
+Where the time of a depth-1 plan goes (``--stages``, also printed by the full run): the
+plan's compiled steps timed one by one, interleaved, best of the repetitions.
+
 A scale table follows: depth 1-6 on a 41 x 41 grid and depth 1-3 on 81 x 81, 201 x 201 and
 401 x 401 windows (the window keeps its extent in metres, so the cells shrink as it grows); a
 case over the planner's default work budget (``max_work``) is reported as "over budget".
@@ -196,10 +199,14 @@ def median_time(fn, reps):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    ap.add_argument("--stages", action="store_true", help="only the depth-1 stage table")
     args = ap.parse_args(argv)
     reps = 3 if args.quick else 7
     prob = setting()
     cell = max(prob.map.spacing)
+    if args.stages:
+        stage_table(prob, 100 if args.quick else 400)
+        return
     rows = []
     cases = []
     for window in (41, 81):
@@ -269,6 +276,8 @@ def main(argv=None):
     tb = median_time(lambda: GridBelief.from_particles(broad_particles(1000, 41, cell, seed=2), cell, (41, 41)), reps)
     print(f"binning 1000 particles to a 41x41 grid: {tb * 1e3:.2f} ms")
     print()
+    stage_table(prob, 100 if args.quick else 400)
+    print()
     scale_table(prob, args.quick)
     print()
     tp = results[("particles", 1000, None, 1)]
@@ -291,6 +300,55 @@ def main(argv=None):
         print(f"WARNING: the reference and the planner disagree by {agree:.2e} nats")
     if agree_b > 1e-9:
         print(f"WARNING: the batched reference and the planner disagree by {agree_b:.2e} nats")
+
+
+def stage_table(prob, reps):
+    """Where a depth-1 plan() on 41 x 41 cells goes: each step timed alone, interleaved, best of ``reps``."""
+    from magopt.guidance.planners.eer import _grid as quad_grid
+    from magopt.guidance.planners.eer import quadrature as quad
+
+    cell = max(prob.map.spacing)
+    gb = GridBelief.from_particles(broad_particles(20_000, 41, cell), cell, (41, 41))
+    pl = EERPlanner(prob, belief="grid", window=41)
+    node = pl._node(gb)
+    setup = pl._setup(node, prob.goal_xy, gb)
+    pred = node.predict(setup)
+    kx, ky = setup.kernels
+    ddx, ddy = setup.arcs.displacement(node.headings)
+    units = (pred.extra["j"], pred.extra["i"], pred.extra["k"])
+    h, q, sg = pred.h, pred.mass, pred.sig
+    args = quad._unit_args(h, q, sg, setup.z_step * setup.sigma, quad.RCUT, quad._MAX_Z)
+    _, _, nz, t0s, t1s, xs, qs, cap = args
+    ex, lq = np.exp(xs), np.log(qs)
+
+    def fresh_paths():
+        setup._path_cache.clear()
+        setup.mean_paths(np.zeros(0))
+
+    steps = {
+        "plan() (all of it)": lambda: pl.plan(gb),
+        "root node (crop) + setup (map statistics)": lambda: pl._setup(pl._node(gb), prob.goal_xy, gb),
+        "diffusion + unit selection (compiled)": lambda: quad_grid.diffuse_units(node.p, kx, ky, 1e-9),
+        "map reads: value, gradient, widths (compiled)": lambda: setup.read_grid(
+            node.xc, node.yc, node.offsets, node.headings, ddx, ddy, units, node.cell),
+        "quadrature: node ranges and exp arguments (compiled)": lambda: quad._unit_args(
+            h, q, sg, setup.z_step * setup.sigma, quad.RCUT, quad._MAX_Z),
+        "quadrature: exp and log (numpy, vectorised)": lambda: (np.exp(xs), np.log(qs)),
+        "quadrature: Gaussian recurrences over the z nodes (compiled)": lambda: quad._zsums_pass(
+            h, pred.starts, nz, cap, t0s, t1s, ex, xs, qs, lq),
+        "prior entropy (compiled)": lambda: quad.hist_entropy(pred.mass, pred.starts, setup.area),
+        "mean paths: rollout, margin, goal term": fresh_paths,
+    }
+    best = interleaved(steps, reps)
+    total = best["plan() (all of it)"]
+    print(f"where a depth-1 plan() goes (41x41 cells, {h.shape[1]} units x {h.shape[0]} arcs, {nz} z nodes, "
+          f"{float(np.mean(np.maximum(t1s - t0s + 1, 0))):.1f} nodes per unit; best of {reps} interleaved calls; "
+          f"load average {os.getloadavg()})")
+    for k, t in best.items():
+        print(f"  {k:62s} {t * 1e6:8.1f} us {100 * t / total:5.1f} %")
+    rest = total - sum(t for k, t in best.items() if k != "plan() (all of it)")
+    print(f"  {'the rest: Python between the steps, Plan, dispatch':62s} {rest * 1e6:8.1f} us "
+          f"{100 * rest / total:5.1f} %")
 
 
 def scale_table(prob, quick):

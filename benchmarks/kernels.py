@@ -31,17 +31,23 @@ PASS/FAIL for each target:
 The map is the built-in ``lab`` map when its data file exists, else a synthetic map of the
 same size. Absolute times depend on the machine; the targets are ratios.
 
-Where the time goes (profiled 2026-12-15 on the shared 2-core machine, load ~7, minimum of
-3000 calls; lab map, 1000 particles, anomaly + heading model): one filter step ~92 us =
-``Generator.standard_normal((N, 3))`` 29 us (the reference draws the same) + predict kernel
-15.5 us (two scalar trig calls per particle: 6.7 us) + weigh kernel 32.6 us (19.8 us without
-the heading model; 3.5 us of it is numba's dispatch of 29 arrays in 5 tuples) + the fused
-normalise / resample / moments kernel 15.7 us + Python (argument checks, properties, 8 small
-allocations) ~11 us. Before this work the belief alone cost 150 us a step (scipy's logsumexp
-~100 us and numpy moments), ``parts[idx]`` 9.5 us and numpy's cos/sin 9 us. Map value +
-gradient + Hessian at 1e5 points: the kernel 25 ns/pt (was 49: a ``coef[i, j]`` view built per
-point and no FMA), ``MagneticMap.derivatives`` adds 6-14 ns/pt (point checks, the inside test,
-output allocation); at 1e3 points its fixed Python cost (~30 us) dominates.
+Where the time goes (profiled 2026-12-15 on the shared 2-core machine, load ~3.7; lab map, 1000
+particles, resampling every step): one filter step ~100-120 us =
+``Generator.standard_normal((N, 3))`` ~30-40 us (the reference draws the same) + one compiled loop that
+moves and weighs the particles (``move_weigh_kernel``: the predict is kept until the update, two
+scalar trig calls per particle) ~31 us anomaly-only / ~48 us with the heading model (numba's
+dispatch of its 38 arguments ~2-3 us) + the fused normalise / resample / moments kernel ~14 us
+(dispatch ~1 us) + Python ~9 us (argument checks on plain floats, 9 small allocations, the event
+log, the belief). Before this work (the same day): a separate predict kernel (15.5 us, its own
+dispatch 1.9 us), a weigh kernel whose 29 arrays came in 5 tuples (numba unboxes a tuple of arrays
+at about twice the cost of the same arrays one by one: 3.4-5.8 us of dispatch), the full
+``_validate`` checks (~0.7 us per argument), a closure per update and the field prior's
+log-likelihood per reading on maps without masked cells (never read there): ~17-19 us of Python
+and dispatch per step in all, now ~11-13 us. Earlier still the belief alone cost 150 us a step
+(scipy's logsumexp ~100 us and numpy moments), ``parts[idx]`` 9.5 us and numpy's cos/sin 9 us.
+Map value + gradient + Hessian at 1e5 points: the kernel 25 ns/pt (was 49: a ``coef[i, j]`` view
+built per point and no FMA), ``MagneticMap.derivatives`` adds 6-14 ns/pt (point checks, the
+inside test, output allocation); at 1e3 points its fixed Python cost (~30 us) dominates.
 """
 
 from __future__ import annotations

@@ -7,7 +7,9 @@ failed solve (``NonIpopt_Exception_Thrown`` or ``User_Requested_Stop``) -- the
 plan. :func:`honour_interrupts` wraps such a call: it records every SIGINT that
 arrives while the block runs (still calling the previous handler, so pure-Python
 code is interrupted as usual) and raises ``KeyboardInterrupt`` when the block
-ends if one arrived, whatever the library returned.
+ends if one arrived, whatever the library returned (also when it raised an
+error of its own instead, e.g. a ``SystemError`` from a C call that ran the
+handler).
 
 It acts only in the main thread with Python's own SIGINT handler installed
 (elsewhere signals are not delivered to Python, and the block runs unchanged).
@@ -62,6 +64,12 @@ def honour_interrupts() -> Iterator[None]:
     signal.signal(signal.SIGINT, handler)
     try:
         yield
+    except Exception as exc:
+        # a library that turned the interrupt into its own error (e.g. SystemError "returned a result with an
+        # exception set" from a C call that ran the handler): the interrupt wins
+        if hits:
+            raise KeyboardInterrupt from exc
+        raise
     finally:
         signal.signal(signal.SIGINT, previous)
     if hits:

@@ -674,3 +674,19 @@ def test_an_unreachable_scheduler_leaves_no_parts_folder(tmp_path: Path, monkeyp
                          "--steps", "4", "--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path / "s.nc")])
     assert code == 1 and "cannot connect" in err
     assert _listing(tmp_path) == []
+
+
+def test_an_interrupt_that_a_library_turned_into_its_own_error_is_raised_as_keyboardinterrupt() -> None:
+    from magopt._signals import honour_interrupts
+
+    with pytest.raises(KeyboardInterrupt) as info:
+        with honour_interrupts():
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(1.0)  # the handler runs here and raises
+            except KeyboardInterrupt:
+                raise RuntimeError("a library's own error") from None
+    assert isinstance(info.value.__cause__, RuntimeError)
+    with pytest.raises(RuntimeError, match="no interrupt"):  # without an interrupt the error passes through
+        with honour_interrupts():
+            raise RuntimeError("no interrupt")

@@ -512,3 +512,54 @@ def test_filter_belief_moments_are_the_belief_of_its_particles(wavy_heading: mo.
     pf.predict(-0.2)
     th = pf.particles[:, 2]
     np.testing.assert_allclose(pf._trig, np.column_stack([np.cos(th), np.sin(th)]), rtol=0, atol=1e-15)
+
+
+# ------------------------------------------------------------------ the fused move-and-weigh step
+def _fused_vs_separate_map(kind: str) -> mo.MagneticMap:
+    if kind == "plain":
+        return _wavy_map()
+    mask = np.ones((17, 25), dtype=bool)
+    mask[:, 10:13] = False  # a masked strip x in (2.25, 3.0)
+    x = np.linspace(0.0, 6.0, 25)
+    y = np.linspace(0.0, 4.0, 17)
+    X, Y = np.meshgrid(x, y)
+    std = np.where(mask, 5.0 + 3.0 * X, np.nan)
+    return mo.MagneticMap.from_grid(x, y, 300.0 * np.sin(1.3 * X) * np.cos(0.9 * Y) + 40.0 * X, mask=mask, std=std,
+                                    heading_cos=30.0 + 5.0 * X, heading_sin=-20.0 + 3.0 * Y)
+
+
+@pytest.mark.parametrize("kind", ["plain", "masked_heading_std"])
+@pytest.mark.parametrize("off_map", ["prior", "impossible"])
+@pytest.mark.parametrize("threshold", [0.5, 1.0])
+def test_an_update_right_after_a_predict_gives_the_numbers_of_the_two_steps_apart(
+    kind: str, off_map: str, threshold: float
+) -> None:
+    # the update after a predict moves and weighs in one compiled loop; reading the filter between the two
+    # applies the predict on its own first: both must give the same particles, weights, events and draws,
+    # also when particles leave the map (or enter masked cells), all leave (recovery) or the reading is
+    # impossible for all
+    m = _fused_vs_separate_map(kind)
+    veh = mo.Unicycle(speed=0.05, sigma_xy=0.02, sigma_theta=0.05)
+    map_std = kind != "plain"
+    fused, apart = (ParticleFilter(m, veh, n=500, sigma=30.0, rng=9, resample_threshold=threshold, off_map=off_map,
+                                   map_std=map_std) for _ in range(2))  # fmt: skip
+    for f in (fused, apart):
+        f.initialize([2.2, 2.0, 0.4], cov=np.diag([0.01, 0.01, 0.1]))  # at the edge of the masked strip
+    for k in range(16):
+        speed = 1e4 if k == 5 else (None if k % 3 else 0.04)  # step 5: every particle leaves the map
+        z = 1e200 if k == 9 else 100.0 + 40.0 * math.sin(0.3 * k)  # step 9: impossible for every particle
+        heading = 0.7 if k % 4 == 1 else None
+        for f in (fused, apart):
+            f.predict(0.2 * math.sin(k), speed=speed)
+        before = apart.last_event  # reads the filter: the predict runs on its own
+        fused.update(z, heading=heading)
+        apart.update(z, heading=heading)
+        # the same particles and log-weights to round-off (with particles gone, the fused loop weighs the move's
+        # log-weights without renormalising them; a recovery then starts from round-off-equal moments)
+        np.testing.assert_allclose(fused.particles, apart.particles, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fused.log_weights, apart.log_weights, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fused.belief.mean, apart.belief.mean, rtol=0, atol=1e-12)
+        assert fused.last_event == apart.last_event >= before
+    assert fused.events == apart.events
+    assert fused.events.degenerate >= 2 and fused.events.dropped_readings >= 1
+    np.testing.assert_array_equal(fused._rng.random(3), apart._rng.random(3))  # the same draws were taken

@@ -420,12 +420,12 @@ def test_bench_smoke(tmp_path) -> None:  # type: ignore[no-untyped-def]
 
 @pytest.mark.skipif(__import__("shutil").which("gcc") is None and __import__("shutil").which("cc") is None,
                     reason="no C compiler for CasADi's jit")
-def test_jit_compiled_solver_gives_the_same_plans(lab: mo.MagneticMap) -> None:
+def test_jit_compiled_solver_gives_the_same_plans(lab: mo.MagneticMap, tmp_path) -> None:  # type: ignore[no-untyped-def]
     # a short horizon keeps the compile to seconds; the functions are the same, so are the iterates
     prob = mo.GuidanceProblem(lab, mo.Unicycle(), goal=(2.0, 2.5), horizon=3, w_obs=1.5)
     plain = NLPPlanner(prob, init="shift")
-    jit = NLPPlanner(prob, init="shift", ipopt=IpoptOptions(jit=True))
-    assert IpoptOptions(jit=True).casadi_options()["jit"] is True and "jit" not in IpoptOptions().casadi_options()
+    jit = NLPPlanner(prob, init="shift", ipopt=IpoptOptions(jit=True, jit_cache=tmp_path))
+    assert "jit" not in IpoptOptions(jit=True).casadi_options()  # the planner compiles and loads the library
     pose = START.copy()
     for _ in range(3):  # cold, then warm starts
         a, b = plain.plan(pose), jit.plan(pose)

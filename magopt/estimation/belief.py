@@ -294,7 +294,7 @@ class ParticleBelief:
     @property
     def cov_trace(self) -> float:
         """Trace of the position covariance, m^2."""
-        c = self.cov
+        c = self._cov if self._cov is not None else self.cov  # (no copy of a computed covariance)
         return float(c[0, 0] + c[1, 1])
 
     @property

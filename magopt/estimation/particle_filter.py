@@ -99,23 +99,21 @@ Examples
 
 from __future__ import annotations
 
-import functools
 import math
 import warnings
-from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from magopt import _validate
 from magopt._resources import check_memory
-from magopt.errors import InvalidInputError, MagoptError, MagoptWarning, OutsideMapError
-from magopt.estimation import _particle_kernels as pk
+from magopt.errors import InvalidInputError, MagoptWarning, OutsideMapError
+from magopt.estimation._particle_core import ParticleFilterCore
 from magopt.estimation.belief import ParticleBelief
-from magopt.estimation.filtering import PAPER_P0, EventLog, FilterEvent, FilterEvents, recovery_covariance
-from magopt.estimation.likelihood import OFF_MAP_POLICIES, FieldPrior, check_map_std
+from magopt.estimation.filtering import PAPER_P0, EventLog, FilterEvent, FilterEvents
+from magopt.estimation.likelihood import OFF_MAP_POLICIES, check_map_std
 from magopt.estimation.map_sampling import MIN_ACCEPT, gaussian_in_map, in_support, uniform_in_map
-from magopt.estimation.resample import effective_sample_size, logsumexp
+from magopt.estimation.resample import effective_sample_size
 from magopt.estimation.vehicle import Unicycle
 from magopt.maps.grid import MagneticMap
 from magopt.rng import RngLike, as_generator
@@ -123,16 +121,17 @@ from magopt.rng import RngLike, as_generator
 __all__ = ["OFF_MAP_POLICIES", "PAPER_P0", "ParticleFilter"]
 
 Array = NDArray[np.float64]
-_NO_HEADING = np.zeros((1, 2))
-_NO_TRIG = np.zeros((0, 2))
 _NO_STD = np.zeros((0, 0))
+# arguments of the step taken as they come when they are plain floats (the closed loop passes these);
+# anything else goes through the full checks of magopt._validate
+_FLOATS = (float, np.float64)
 # issue 13: bytes per particle while a filter runs (poses, weights, resampling and proposal copies), and the
 # count below which a warning says the filter cannot represent its uncertainty
 _BYTES_PER_PARTICLE = 160
 _FEW_PARTICLES = 10
 
 
-class ParticleFilter:
+class ParticleFilter(ParticleFilterCore):
     """Bootstrap particle filter on a magnetic map, weights in log space.
 
     See the module notes for the algorithm, the map support and the recovery
@@ -223,10 +222,16 @@ class ParticleFilter:
         std = vehicle.noise_std
         self._std_xy = float(std[0])
         self._std_th = float(std[2])
+        self._dt = vehicle.dt
+        self._v_dt = vehicle.speed * vehicle.dt  # the step length at the vehicle's speed, m
         self._particles: NDArray[np.float64] | None = None
         self._log_weights: NDArray[np.float64] = np.zeros(0)
         self._trig: Array | None = None  # [cos, sin] of the headings (N, 2), kept from step to step
-        self._moments: pk.Moments | None = None  # (weights, mean, cov) from the compiled resampling step
+        # (weights (N,), [mean (3), row-major cov (9)]) from the compiled resampling step
+        self._moments: tuple[Array, Array] | None = None
+        # a predict not applied yet (noise, heading change, distance): run with the next update's weighing in one
+        # compiled loop, or on its own (_flush) before anything else reads or draws
+        self._pending: tuple[Array, float, float] | None = None
         self._belief: ParticleBelief | None = None
         self._log = EventLog()
 
@@ -271,11 +276,6 @@ class ParticleFilter:
         """Whether the likelihood variance includes the map's standard error."""
         return self._std.size > 0
 
-    @functools.cached_property
-    def field_prior(self) -> FieldPrior:
-        """The field prior weighing particles in masked cells (mean nT, variance nT^2)."""
-        return FieldPrior.of(self._map, self._use_heading)
-
     @property
     def uses_heading(self) -> bool:
         """Whether predicted readings include the map's heading model."""
@@ -319,8 +319,10 @@ class ParticleFilter:
         if self._belief is None:
             if self._moments is not None:
                 # the filter never changes committed arrays in place, so the belief can share them
-                w, mean, cov = self._moments
-                self._belief = ParticleBelief.from_moments(p, self._log_weights, w, mean, cov, cell=self._cell)
+                w, mom = self._moments
+                self._belief = ParticleBelief.from_moments(
+                    p, self._log_weights, w, mom[:3], mom[3:].reshape(3, 3), cell=self._cell
+                )
             else:
                 self._belief = ParticleBelief(p.copy(), self._log_weights.copy(), cell=self._cell)
         return self._belief
@@ -328,11 +330,13 @@ class ParticleFilter:
     @property
     def events(self) -> FilterEvents:
         """Event counts since the last initialisation."""
+        self._flush()
         return self._log.events
 
     @property
     def last_event(self) -> FilterEvent:
         """Most significant event since the last :meth:`predict` (or initialisation)."""
+        self._flush()
         return self._log.last
 
     def reseed(self, rng: RngLike) -> None:
@@ -343,6 +347,7 @@ class ParticleFilter:
         rng : numpy.random.Generator or int or None
             The new source of every random draw of the filter.
         """
+        self._flush()  # a pending predict's recovery draws from the old generator
         self._rng = as_generator(rng)
 
     # ------------------------------------------------------------------ initialisation
@@ -372,6 +377,7 @@ class ParticleFilter:
         OutsideMapError
             The pose's position is outside the map.
         """
+        self._flush()
         mu = _validate.pose("pose", pose)
         c = PAPER_P0.copy() if cov is None else _validate.covariance("cov", cov, 3)
         if not bool(in_support(self._map, mu[None, :2], self._keep_masked)[0]):
@@ -395,17 +401,23 @@ class ParticleFilter:
         probability proportional to their area, so rectilinear grids are
         uniform too); headings uniform on ``[-pi, pi)``. Resets the event counts.
         """
+        self._flush()
         xy = uniform_in_map(self._map, self._n, self._rng)
         th = self._rng.uniform(-math.pi, math.pi, self._n)
         self._start(np.column_stack([xy, th]))
 
     # ------------------------------------------------------------------ the step
+    # (the hot path of every closed loop: plain-float arguments are taken without the full checks, the
+    # map's kernel arguments are collected once, and each step is two compiled calls plus the resampling)
     def predict(self, omega: float, speed: float | None = None) -> None:
         """Propagate every particle one step through the motion model, with process noise.
 
         Starts a new step: :attr:`last_event` is reset. Particles that leave
         the map get log-weight ``-inf``; if all do, the filter recovers (see
-        the module notes).
+        the module notes). The process noise is drawn here; the move itself runs
+        with the next :meth:`update` (one compiled loop moves and weighs), or as
+        soon as anything reads the filter, with the results of an immediate move
+        (:mod:`magopt.estimation._particle_core`).
 
         Parameters
         ----------
@@ -422,30 +434,20 @@ class ParticleFilter:
         InvalidInputError
             Non-finite ``omega`` or a bad ``speed``.
         """
-        p = self._require()
-        om = _validate.finite("omega", omega)
-        v = _validate.nonneg("speed (m/s)", speed, allow_none=True)
-        self._log.new_step()
-        veh = self._vehicle
-        n = self._n
-        noise = self._rng.standard_normal((n, 3))
-        new = np.empty((n, 3))
-        trig = np.empty((n, 2))
-        lw = np.empty(n)
-        alive = pk.predict_kernel(
-            p, _NO_TRIG if self._trig is None else self._trig, noise, self._std_xy, self._std_th, om * veh.dt,
-            (veh.speed if v is None else v) * veh.dt, self._kernel_data.cells, self._log_weights, new, trig, lw,
-            self._keep_masked,
-        )  # fmt: skip
-        if alive == n:
-            self._commit(new, lw, trig)
-        elif alive > 0:
-            self._commit(new, lw - logsumexp(lw), trig)
+        if self._particles is None:
+            self._require()
+        if not (omega.__class__ in _FLOATS and -math.inf < omega < math.inf):
+            omega = _validate.finite("omega", omega)
+        if speed is None:
+            v_dt = self._v_dt
+        elif speed.__class__ in _FLOATS and 0.0 <= speed < math.inf:
+            v_dt = speed * self._dt
         else:
-            # every particle left the map: recover around the motion-propagated estimate
-            self._log.count("degenerate")
-            good = ParticleBelief(new, self._log_weights)
-            self._commit(self._recover(good.mean, good.cov), np.full(self._n, -math.log(self._n)))
+            v_dt = _validate.nonneg("speed (m/s)", speed) * self._dt
+        self._flush()
+        self._log.new_step()
+        # the draws now (the stream's order), the move with the next update's weighing (or on its own, _flush)
+        self._pending = (self._rng.standard_normal((self._n, 3)), omega * self._dt, v_dt)
 
     def update(self, z: float, heading: float | None = None) -> None:
         """Weight the particles by one scalar magnetometer reading; resample when needed.
@@ -467,18 +469,22 @@ class ParticleFilter:
         InvalidInputError
             ``z`` is NaN or infinite, or ``heading`` is not a finite number.
         """
-        parts = self._require()
-        zf = _validate.finite("z (the magnetometer reading in nT)", z)
-        hd = _validate.finite("heading", heading, allow_none=True)
-        floored = [0]
-
-        def weigh(parts: Array, prior: Array) -> Array:
-            out, floored[0], _ = self._weigh(zf, hd, parts, prior)
-            return out
-
-        lw, floored[0], possible = self._weigh(zf, hd, parts, self._log_weights)
-        self._apply(lw, weigh, possible > 0)
-        if floored[0]:
+        if self._particles is None:
+            self._require()
+        if not (z.__class__ in _FLOATS and -math.inf < z < math.inf):
+            z = _validate.finite("z (the magnetometer reading in nT)", z)
+        if heading is not None:
+            heading = _validate.finite("heading", heading)
+        if self._pending is not None and self._kernel_data.shared_knots:
+            parts, lw, floored, possible = self._move_and_weigh(z, heading)
+        else:
+            parts = self._require()  # (applies a pending predict on its own)
+            lw, floored, possible = self._weigh(z, heading, parts, self._log_weights)
+        if possible:
+            self._finish(parts, lw)
+        else:
+            floored = self._degenerate(z, heading)
+        if floored:
             self._log.count("off_map", FilterEvent.OFF_MAP)
 
     def reweight(self, log_likelihood: ArrayLike) -> None:
@@ -501,7 +507,7 @@ class ParticleFilter:
         InvalidInputError
             Wrong shape or a ``+inf`` entry.
         """
-        self._require()
+        parts = self._require()
         ll = np.asarray(log_likelihood, dtype=float)
         if ll.shape != (self._n,):
             raise InvalidInputError(f"log_likelihood must have shape ({self._n},), got {ll.shape}")
@@ -510,91 +516,7 @@ class ParticleFilter:
         with np.errstate(invalid="ignore"):
             lw = self._log_weights + ll
         lw[np.isnan(lw)] = -math.inf
-        self._apply(lw, None)
-
-    # ------------------------------------------------------------------ internals
-    @functools.cached_property
-    def _kernel_data(self) -> pk.KernelData:
-        """The map's arrays for the compiled kernels (collected on first use)."""
-        return pk.KernelData.of(self._map, self._use_heading)
-
-    @property
-    def _keep_masked(self) -> bool:
-        return self._off_map == "prior"
-
-    def _require(self) -> NDArray[np.float64]:
-        if self._particles is None:
-            raise MagoptError(
-                "the particle filter has no particles yet; call initialize(pose) or initialize_uniform() first"
-            )
-        return self._particles
-
-    def _start(self, parts: NDArray[np.float64]) -> None:
-        self._log.reset()
-        self._commit(parts, np.full(self._n, -math.log(self._n)))
-
-    def _commit(self, parts: Array, lw: Array, trig: Array | None = None, moments: pk.Moments | None = None) -> None:
-        self._particles = parts
-        self._log_weights = lw
-        self._trig = trig
-        self._moments = moments
-        self._belief = None
-
-    def _trig_of(self, parts: Array) -> Array:
-        """``[cos, sin]`` of the headings of ``parts`` (N, 2): kept ones for the committed particles."""
-        return self._trig if parts is self._particles and self._trig is not None else pk.heading_trig(parts)
-
-    def _weigh(self, z: float, heading: float | None, parts: Array, prior: Array) -> tuple[Array, int, int]:
-        """Prior log-weights plus the log-likelihood of reading ``z``, and how many particles were in masked cells."""
-        kd = self._kernel_data
-        a = kd.tables[0]
-        if len(kd.tables) == 1:
-            mode, c, s, trig = 0, a, a, _NO_HEADING
-        elif heading is None:
-            mode, (c, s) = 1, kd.tables[1:]
-            trig = self._trig_of(parts)
+        if bool(np.any(lw > -math.inf)):
+            self._finish(parts, lw)
         else:
-            mode, (c, s) = 2, kd.tables[1:]
-            trig = np.array([[math.cos(heading), math.sin(heading)]])
-        out = np.empty(self._n)
-        fp = self.field_prior
-        floor = fp.log_likelihood(z, self._sigma) if self._keep_masked else -math.inf
-        floored, possible = pk.weigh_kernel(
-            parts, prior, z, 1.0 / self._sigma, self._log_norm, kd.cells, a, c, s, kd.shared_knots, mode, trig,
-            out, floor, self._std, fp.var,
-        )  # fmt: skip
-        return out, floored, possible
-
-    def _apply(
-        self,
-        lw: NDArray[np.float64],
-        retry: Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]] | None,
-        possible: bool | None = None,
-    ) -> None:
-        """Commit new log-weights (recovering if all are ``-inf``) and resample when the ESS is low."""
-        parts = self._require()
-        if not (bool(np.any(lw > -math.inf)) if possible is None else possible):
-            self._log.count("degenerate")
-            good = ParticleBelief(parts, self._log_weights)
-            parts = self._recover(good.mean, good.cov)
-            flat = np.full(self._n, -math.log(self._n))
-            lw = flat if retry is None else retry(parts, flat)
-            if retry is None or not bool(np.any(lw > -math.inf)):
-                self._log.count("dropped_readings")
-                lw = flat
-        # normalise, resample when the ESS is low, and the belief's moments: one compiled pass
-        parts, lw, trig, moments, done = pk.finish_update(parts, self._trig_of(parts), lw, self._threshold, self._rng)
-        if done:
-            self._log.count("resampled", FilterEvent.RESAMPLED)
-        self._commit(parts, lw, trig, moments)
-
-    def _recover(self, mean: NDArray[np.float64], cov: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Re-spread the particles around the last good estimate (the shared recovery rule)."""
-        c = recovery_covariance(cov, self._map.spacing, self._inflation)
-        parts, missing = gaussian_in_map(self._map, mean, c, self._n, self._rng)  # re-localise on valid cells
-        if missing:
-            self._log.count("uniform_fills")
-            xy = uniform_in_map(self._map, missing, self._rng)
-            parts = np.concatenate([parts, np.column_stack([xy, self._rng.uniform(-math.pi, math.pi, missing)])])
-        self._log.count("recovered", FilterEvent.RECOVERED)
-        return parts
+            self._degenerate(None, None)

@@ -298,7 +298,8 @@ def resample_step_kernel(  # pragma: no cover - compiled
         not, 2 if resampling is due but ``u`` was negative (call again with an offset).
     """
     n = lw.shape[0]
-    # normalize_kernel, written out (one compiled function less on a cold start)
+    # normalize_kernel, written out (one compiled function less on a cold start), with the resampler's
+    # total and last positive weight in the same pass (the sums of systematic_kernel, in the same order)
     mx = -np.inf
     for k in range(n):
         if lw[k] > mx:
@@ -309,22 +310,29 @@ def resample_step_kernel(  # pragma: no cover - compiled
         w[k] = e
         tot += e
     s2 = 0.0
+    total = 0.0
+    last = 0
     for k in range(n):
-        w[k] /= tot
-        s2 += w[k] * w[k]
+        wk = w[k] / tot
+        w[k] = wk
+        s2 += wk * wk
+        total += wk
+        if wk > 0.0:
+            last = k
     log_tot = mx + np.log(tot)
     ess = 1.0 / s2
     resampled = threshold >= 1.0 or ess < threshold * n
     if resampled and u < 0.0:
         return 2
+    mx = 0.0
+    my = 0.0
+    sc = 0.0
+    ss = 0.0
     if resampled:
-        # systematic pointers (u + k) / n on the cumulative normalised weights (see systematic_kernel)
-        total = 0.0
-        last = 0
-        for j in range(n):
-            total += w[j]
-            if w[j] > 0.0:
-                last = j
+        # systematic pointers (u + k) / n on the cumulative normalised weights (see systematic_kernel),
+        # the copies' equal weights and the sums of their mean in the same pass
+        flat = -np.log(n)
+        wf = 1.0 / n
         j = 0
         c = w[0]
         for k in range(n):
@@ -337,26 +345,22 @@ def resample_step_kernel(  # pragma: no cover - compiled
             p_out[k, 2] = p[j, 2]
             trig_out[k, 0] = trig[j, 0]
             trig_out[k, 1] = trig[j, 1]
-        flat = -np.log(n)
-        for k in range(n):
-            w[k] = 1.0 / n
             lw_out[k] = flat
+            mx += wf * p[j, 0]
+            my += wf * p[j, 1]
+            sc += wf * trig[j, 0]
+            ss += wf * trig[j, 1]
+        for k in range(n):  # after the pointers: they read the weights
+            w[k] = wf
         q = p_out
-        tq = trig_out
     else:
         for k in range(n):
             lw_out[k] = lw[k] - log_tot
+            mx += w[k] * p[k, 0]
+            my += w[k] * p[k, 1]
+            sc += w[k] * trig[k, 0]
+            ss += w[k] * trig[k, 1]
         q = p
-        tq = trig
-    mx = 0.0
-    my = 0.0
-    sc = 0.0
-    ss = 0.0
-    for k in range(n):
-        mx += w[k] * q[k, 0]
-        my += w[k] * q[k, 1]
-        sc += w[k] * tq[k, 0]
-        ss += w[k] * tq[k, 1]
     mt = np.arctan2(ss, sc)
     two_pi = 2.0 * np.pi
     cxx = cxy = cxt = cyy = cyt = ctt = 0.0

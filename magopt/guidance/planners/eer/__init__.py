@@ -182,11 +182,15 @@ Modules
 -------
 * :mod:`~magopt.guidance.planners.eer.quadrature` — the compiled quadrature, :func:`expected_posterior_entropy`;
 * :mod:`~magopt.guidance.planners.eer._kernels` — the compiled map reads of a moved belief (a grid node's
-  cells by column and row) and the quadrature's closing sums;
+  cells by column and row; the map's own cell code inlined), the mean paths (rollout, margin and goal term
+  in one pass) and the quadrature's closing sums;
+* :mod:`~magopt.guidance.planners.eer._grid` — a grid node's compiled steps: the arc's diffusion (scipy's
+  ``convolve1d`` to the bit) with the unit selection, the crop, the posterior after a reading;
 * :mod:`~magopt.guidance.planners.eer.arcs` — :func:`arc_omegas` and the arcs' displacements;
 * :mod:`~magopt.guidance.planners.eer._model` — what one call shares (arcs per level, reading model, cost terms);
 * :mod:`~magopt.guidance.planners.eer._nodes` — grid and particle belief nodes;
-* :mod:`~magopt.guidance.planners.eer.search` — the depth-``k`` expectimax;
+* :mod:`~magopt.guidance.planners.eer.search` — the depth-``k`` expectimax (the nodes that share a
+  motion — the reading branches of one arc and their subtrees — share its map reads);
 * :mod:`~magopt.guidance.planners.eer.planner` — :class:`EERPlanner`.
 
 Examples

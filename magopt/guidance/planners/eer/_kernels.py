@@ -9,28 +9,64 @@ cell polynomials, :func:`~magopt.maps._bicubic.cell_derivatives` and
 the planner's numbers are those of the map's numpy face (to round-off; equal in practice),
 without a Python call, a temporary ``(A N, 2)`` point array or a second cell
 search per unit. :func:`entropy_sums` is the close of the quadrature: the
-evidence total and ``sum_t (s_t - e_t log e_t)`` of each action.
+evidence total and ``sum_t (s_t - e_t log e_t)`` of each action. :func:`mean_paths` rolls the
+mean pose out along a prefix and every arc and scores the paths (the problem's margin and goal
+term) in one pass.
 """
 
 from __future__ import annotations
 
 import math
 import weakref
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from magopt.maps._bicubic import BicubicTable, cell_derivatives, cell_value
-from magopt.maps._cells import CellLookup, locate
+from magopt.guidance.normalization import distance_smoothing
+from magopt.maps import _bicubic, _cells
+from magopt.maps._bicubic import BicubicTable
+from magopt.maps._cells import CellLookup, in_valid_cell
 from magopt.maps.grid import MagneticMap
 
-__all__ = ["entropy_sums", "map_arrays", "read_grid", "read_units"]
+if TYPE_CHECKING:
+    from magopt.guidance.problem import GuidanceProblem
+
+__all__ = ["entropy_sums", "map_arrays", "mean_paths", "paths_feasible", "read_grid", "read_units"]
 
 _F = NDArray[np.float64]
 _I = NDArray[np.int64]
 _B = NDArray[np.bool_]
+
+# The map's own cell code (maps._cells, maps._bicubic), inlined into the read loops below: a compiled
+# call that passes arrays costs ~30 ns of reference counting, ten times the lookup itself (measured).
+# The same Python functions, so the same arithmetic; the loops keep the map kernels' FMA contraction.
+_FMA = {"contract"}
+_locate_lut = numba.njit(cache=True, nogil=True, inline="always")(_cells.locate_lut.py_func)
+_locate_search = numba.njit(cache=True, nogil=True, inline="always")(_cells.locate_search.py_func)
+cell_derivatives = numba.njit(cache=True, nogil=True, inline="always")(_bicubic.cell_derivatives.py_func)
+cell_value = numba.njit(cache=True, nogil=True, inline="always")(_bicubic.cell_value.py_func)
+
+
+@numba.njit(cache=True, nogil=True)
+def _width(s2: float, gx: float, gy: float, cx2: float, cy2: float) -> float:  # pragma: no cover - compiled
+    # the cell-averaged likelihood width, outside the loops' FMA contraction (numpy's arithmetic)
+    return math.sqrt(s2 + (gx**2 * cx2 + gy**2 * cy2) / 12.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _with_heading(v: float, va: float, c: float, vb: float, s: float) -> float:  # pragma: no cover - compiled
+    # the anomaly plus the heading model, outside the loops' FMA contraction (the map face's arithmetic)
+    return v + va * c + vb * s
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def locate(b: _F, lut: _I, inv_w: float, capped: int, p: float) -> int:  # pragma: no cover - compiled
+    # maps._cells.locate, its two branches inlined
+    if capped:
+        return _locate_search(b, p)  # type: ignore[no-any-return]
+    return _locate_lut(b, lut, inv_w, p)  # type: ignore[no-any-return]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -57,7 +93,7 @@ def _valid_cell(  # pragma: no cover - compiled
     return cell_valid[j, i] or cell_valid[j, i2] or cell_valid[j2, i] or cell_valid[j2, i2]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, fastmath=_FMA)
 def _read_plain(  # pragma: no cover - compiled
     bx: _F, by: _F, x_lut: _I, y_lut: _I, inv_w: _F, capped: _I, coef: _F,
     lx: _F, ly: _F, lx_lut: _I, ly_lut: _I, l_inv_w: _F, l_capped: _I, cell_valid: _B, masked: bool,
@@ -88,10 +124,10 @@ def _read_plain(  # pragma: no cover - compiled
             v, gx, gy, _, _, _ = cell_derivatives(coef, i, j, (x - bx[i]) * ihx, (y - by[j]) * ihy, ihx, ihy)
             h[a, k] = v
             if want_sig:
-                sig[a, k] = math.sqrt(s2 + (gx**2 * cx2 + gy**2 * cy2) / 12.0)
+                sig[a, k] = _width(s2, gx, gy, cx2, cy2)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, fastmath=_FMA)
 def _read_heading(  # pragma: no cover - compiled
     bx: _F, by: _F, x_lut: _I, y_lut: _I, inv_w: _F, capped: _I, coef: _F,
     ax: _F, ay: _F, ax_lut: _I, ay_lut: _I, a_inv_w: _F, a_capped: _I, ca: _F,
@@ -127,9 +163,9 @@ def _read_heading(  # pragma: no cover - compiled
             v, gx, gy, _, _, _ = cell_derivatives(coef, i, j, (x - bx[i]) * ihx, (y - by[j]) * ihy, ihx, ihy)
             va = _value_at(ax, ay, ax_lut, ay_lut, a_inv_w, a_capped, ca, x, y)
             vb = _value_at(qx, qy, qx_lut, qy_lut, q_inv_w, q_capped, cb, x, y)
-            h[a, k] = v + va * cth[a, k] + vb * sth[a, k]
+            h[a, k] = _with_heading(v, va, cth[a, k], vb, sth[a, k])
             if want_sig:
-                sig[a, k] = math.sqrt(s2 + (gx**2 * cx2 + gy**2 * cy2) / 12.0)
+                sig[a, k] = _width(s2, gx, gy, cx2, cy2)
 
 
 def read_units(
@@ -195,12 +231,12 @@ def read_units(
 @numba.njit(cache=True, nogil=True, inline="always")
 def _axis_tables(  # pragma: no cover - compiled
     b: _F, lut: _I, iw: float, cap: int, nb: _F, nlut: _I, niw: float, ncap: int, coords: _F, off: float,
-    shift: float, cell: _I, par: _F, ih: _F, ok: _B, ncell: _I, nline: _I,
+    shift: float, cell: _I, par: _F, ih: _F, ok: _B, ncell: _I, nline: _I, masked: bool,
 ) -> None:
     # one axis of a moved grid layer: for every cell centre ``(coords[i] + off) + shift`` (the same
     # operations, in the same order, as the scattered read), its knot cell, local coordinate,
-    # inverse cell width, whether it is in the node bounds, and its node cell (and the one on the
-    # other side of a grid line it lies on) for the mask
+    # inverse cell width, whether it is in the node bounds, and (on a masked map) its node cell
+    # and the one on the other side of a grid line it lies on
     lo = nb[0]
     hi = nb[-1]
     for i in range(coords.shape[0]):
@@ -211,12 +247,14 @@ def _axis_tables(  # pragma: no cover - compiled
         ih[i] = w
         par[i] = (x - b[c]) * w
         ok[i] = x >= lo and x <= hi
+        if not masked:
+            continue
         nc = locate(nb, nlut, niw, ncap, x)
         ncell[i] = nc
         nline[i] = nc - 1 if (nc > 0 and x == nb[nc]) else nc
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, fastmath=_FMA)
 def _grid_read(  # pragma: no cover - compiled
     bx: _F, by: _F, x_lut: _I, y_lut: _I, inv_w: _F, capped: _I, coef: _F, ca: _F, cb: _F, heading: bool,
     lx: _F, ly: _F, lx_lut: _I, ly_lut: _I, l_inv_w: _F, l_capped: _I, cell_valid: _B, masked: bool,
@@ -245,9 +283,9 @@ def _grid_read(  # pragma: no cover - compiled
     for a in range(na):
         for k in range(nl):
             _axis_tables(bx, x_lut, inv_w[0], capped[0], lx, lx_lut, l_inv_w[0], l_capped[0], xc, off[k, 0],
-                         ddx[a, k], ci[k], cu[k], chx[k], cok[k], cn[k], cn2[k])
+                         ddx[a, k], ci[k], cu[k], chx[k], cok[k], cn[k], cn2[k], masked)
             _axis_tables(by, y_lut, inv_w[1], capped[1], ly, ly_lut, l_inv_w[1], l_capped[1], yc, off[k, 1],
-                         ddy[a, k], rj[k], rv[k], rhy[k], rok[k], rn[k], rn2[k])
+                         ddy[a, k], rj[k], rv[k], rhy[k], rok[k], rn[k], rn2[k], masked)
         for n in range(jj.shape[0]):
             k = kk[n]
             i = ii[n]
@@ -269,10 +307,10 @@ def _grid_read(  # pragma: no cover - compiled
             v = rv[k, j]
             val, gx, gy, _, _, _ = cell_derivatives(coef, c, r, u, v, chx[k, i], rhy[k, j])
             if heading:  # cth, sth (A, L): cos and sin of the layer's heading after the arc, by numpy
-                val = val + cell_value(ca, c, r, u, v) * cth[a, k] + cell_value(cb, c, r, u, v) * sth[a, k]
+                val = _with_heading(val, cell_value(ca, c, r, u, v), cth[a, k], cell_value(cb, c, r, u, v), sth[a, k])
             h[a, n] = val
             if want_sig:
-                sig[a, n] = math.sqrt(s2 + (gx**2 * cx2 + gy**2 * cy2) / 12.0)
+                sig[a, n] = _width(s2, gx, gy, cx2, cy2)
 
 
 # per map object (by id, checked through a weak reference: the cache never keeps a map alive)
@@ -414,3 +452,148 @@ def entropy_sums(e: _F, sacc: _F) -> tuple[_F, _F]:  # pragma: no cover - compil
         tot[a] = ta
         acc[a] = sacc[a] - sa
     return tot, acc
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _path_inside(  # pragma: no cover - compiled
+    st: _F, b: int, x0: float, x1: float, y0: float, y1: float,
+    x: _F, y: _F, x_lut: _I, y_lut: _I, inv_w: _F, capped: _I, cell_valid: _B, masked: bool,
+) -> bool:
+    for t in range(1, st.shape[1]):
+        px = st[b, t, 0]
+        py = st[b, t, 1]
+        if not (px >= x0 and px <= x1 and py >= y0 and py <= y1) or not in_valid_cell(
+            x, y, x_lut, y_lut, inv_w, capped, cell_valid, masked, px, py
+        ):
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _paths_feasible(  # pragma: no cover - compiled
+    st: _F, x0: float, x1: float, y0: float, y1: float,
+    x: _F, y: _F, x_lut: _I, y_lut: _I, inv_w: _F, capped: _I, cell_valid: _B, masked: bool,
+) -> _B:
+    out = np.empty(st.shape[0], np.bool_)
+    for b in range(st.shape[0]):
+        out[b] = _path_inside(st, b, x0, x1, y0, y1, x, y, x_lut, y_lut, inv_w, capped, cell_valid, masked)
+    return out
+
+
+def paths_feasible(m: MagneticMap, inner: tuple[tuple[float, float], tuple[float, float]], paths: _F) -> _B:
+    """:meth:`~magopt.guidance.problem.GuidanceProblem.feasible` of paths, compiled.
+
+    Every position after the start inside the margin's bounds ``inner`` and
+    :func:`~magopt.maps._cells.in_valid_cell` (``MagneticMap.contains`` for one point).
+
+    Parameters
+    ----------
+    m : MagneticMap
+        The map.
+    inner : ((float, float), (float, float))
+        :attr:`~magopt.guidance.problem.GuidanceProblem.inner_bounds`, metres.
+    paths : ndarray, shape (B, n + 1, 3)
+        Paths (m, m, rad).
+
+    Returns
+    -------
+    ndarray of bool, shape (B,)
+        ``True`` where feasible.
+    """
+    (x0, x1), (y0, y1) = inner
+    st = np.ascontiguousarray(paths, dtype=np.float64)
+    return cast(NDArray[np.bool_], _paths_feasible(st, float(x0), float(x1), float(y0), float(y1),
+                                                   *m.cell_lookup.arrays))
+
+
+@numba.njit(cache=True, nogil=True)
+def _mean_paths(  # pragma: no cover - compiled
+    pose: _F, prefix: _F, om: _F, speed: float, dt: float, goal: _F, gw: _F, normalize: bool, ell: float,
+    smooth: float, x0: float, x1: float, y0: float, y1: float,
+    x: _F, y: _F, x_lut: _I, y_lut: _I, inv_w: _F, capped: _I, cell_valid: _B, masked: bool,
+) -> tuple[_F, _B, _F]:
+    na, m = om.shape
+    k = prefix.shape[0]
+    n = k + m
+    st = np.empty((na, n + 1, 3))
+    feas = np.empty(na, np.bool_)
+    cost = np.empty(na)
+    for a in range(na):
+        # Unicycle.rollout: running sums, the translation on the heading before the turn
+        px, py, th = pose[0], pose[1], pose[2]
+        st[a, 0, 0], st[a, 0, 1], st[a, 0, 2] = px, py, th
+        for j in range(n):
+            w = prefix[j] if j < k else om[a, j - k]
+            px = px + speed * math.cos(th) * dt
+            py = py + speed * math.sin(th) * dt
+            th = th + w * dt
+            st[a, j + 1, 0], st[a, j + 1, 1], st[a, j + 1, 2] = px, py, th
+        feas[a] = _path_inside(st, a, x0, x1, y0, y1, x, y, x_lut, y_lut, inv_w, capped, cell_valid, masked)
+        # numpy_cost.goal_cost: sum_j gw[j] G_j (the smoothed distance's decrease per step length, or raw)
+        acc = 0.0
+        if normalize:
+            ex = st[a, 0, 0] - goal[0]
+            ey = st[a, 0, 1] - goal[1]
+            dprev = math.sqrt(ex * ex + ey * ey + smooth)
+            for j in range(n):
+                ex = st[a, j + 1, 0] - goal[0]
+                ey = st[a, j + 1, 1] - goal[1]
+                d = math.sqrt(ex * ex + ey * ey + smooth)
+                acc += (d - dprev) * gw[j]
+                dprev = d
+            cost[a] = acc / ell
+        else:
+            for j in range(n):
+                ex = st[a, j + 1, 0] - goal[0]
+                ey = st[a, j + 1, 1] - goal[1]
+                acc += (ex * ex + ey * ey) * gw[j]
+            cost[a] = acc
+    return st, feas, cost
+
+
+def mean_paths(
+    problem: GuidanceProblem, pose: _F, prefix: _F, omega: _F, goal: _F, goal_w: _F
+) -> tuple[_F, _B, _F]:
+    """Return the mean-pose paths of ``prefix`` then each arc, their margin and goal terms (one compiled pass).
+
+    The arithmetic of :meth:`Unicycle.rollout <magopt.estimation.vehicle.Unicycle.rollout>`,
+    :meth:`GuidanceProblem.feasible <magopt.guidance.problem.GuidanceProblem.feasible>` (exactly) and
+    :meth:`GuidanceProblem.goal_cost <magopt.guidance.problem.GuidanceProblem.goal_cost>` (the compiled
+    ``cos``/``sin`` and the sums in order: equal to round-off, ``tests/test_eer_kernels.py``), as DP's
+    compiled search scores its paths.
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        Vehicle, map, margin and the goal term's normalisation.
+    pose : ndarray, shape (3,)
+        Start pose (m, m, rad).
+    prefix : ndarray, shape (k,)
+        Yaw rates before the arcs, rad/s.
+    omega : ndarray, shape (A, m)
+        Yaw rates of the arcs, rad/s.
+    goal : ndarray, shape (2,)
+        Goal, metres.
+    goal_w : ndarray, shape (k + m,)
+        The problem's goal stage weights of ``k + m`` stages (:meth:`GuidanceProblem.stage_weights`).
+
+    Returns
+    -------
+    paths : ndarray, shape (A, k + m + 1, 3)
+        The paths (m, m, rad).
+    feasible : ndarray of bool, shape (A,)
+        Whether each keeps the margin.
+    goal_cost : ndarray, shape (A,)
+        The weighted goal terms.
+    """
+    veh = problem.vehicle
+    (x0, x1), (y0, y1) = problem.inner_bounds
+    ell = float(problem.normalization.step_length)
+    st, feas, cost = _mean_paths(
+        np.ascontiguousarray(pose, dtype=np.float64), np.ascontiguousarray(prefix, dtype=np.float64),
+        np.ascontiguousarray(omega, dtype=np.float64), float(veh.speed), float(veh.dt),
+        np.ascontiguousarray(goal, dtype=np.float64), np.ascontiguousarray(goal_w, dtype=np.float64),
+        bool(problem.normalize), ell, float(distance_smoothing(ell)), float(x0), float(x1), float(y0), float(y1),
+        *problem.map.cell_lookup.arrays,
+    )
+    return st, feas, cost

@@ -21,6 +21,7 @@ from scipy import ndimage
 from magopt.errors import InvalidInputError
 from magopt.estimation.belief import Belief, ParticleBelief
 from magopt.estimation.grid_belief import GridBelief
+from magopt.guidance.planners.eer._grid import diffuse_units, occupied_box, posterior_weights, scatter_cells
 from magopt.guidance.planners.eer.quadrature import hist_entropy, label_starts
 
 if TYPE_CHECKING:
@@ -29,6 +30,7 @@ if TYPE_CHECKING:
 
 __all__ = ["GridNode", "Node", "ParticleNode", "Pred", "node_from_belief", "particle_node"]
 
+_NO_KERNEL = np.ones(1)
 _PAD = 4  # cells kept around a grid node's occupied cells (the arc's diffusion reaches 1-3)
 
 
@@ -50,6 +52,8 @@ class Pred:
     h: NDArray[np.float64]  # (A, N) predicted reading (NaN outside the map)
     sig: NDArray[np.float64] | None = None  # (A, N) likelihood width per unit, nT (None: the reading noise)
     extra: dict[str, NDArray[np.int64]] = field(default_factory=dict)
+    # particle children's positions and headings after each arc, shared by its reading branches
+    moved: dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]] = field(default_factory=dict)
 
     def likelihood(self, a: int, z: float, sigma: float) -> NDArray[np.float64]:
         """Unnormalised posterior weights of the units for reading ``z`` after arc ``a``."""
@@ -88,7 +92,9 @@ class GridNode(Node):
     Each heading layer ``k`` has its own offset ``offsets[k]`` (m, the exact
     rigid motion so far) and heading ``headings[k]`` (rad); ``cell`` is the
     cell size ``(dx, dy)`` in metres. The window is cropped to the occupied
-    cells plus a margin for the arc's diffusion.
+    cells plus a margin for the arc's diffusion; ``origin`` is the (row,
+    column) of ``p[:, 0, 0]`` in the root node's window ``window`` (its cell
+    centres ``(x, y)``; default ``(xc, yc)``: this node is the root).
     """
 
     def __init__(
@@ -99,21 +105,22 @@ class GridNode(Node):
         offsets: NDArray[np.float64],
         headings: NDArray[np.float64],
         cell: tuple[float, float],
+        origin: tuple[int, int] = (0, 0),
+        window: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
     ) -> None:
         # crop the window to the occupied cells plus a margin for the arc's diffusion
-        occ_y = np.flatnonzero(p.any(axis=(0, 2)))
-        occ_x = np.flatnonzero(p.any(axis=(0, 1)))
-        j0, j1 = max(int(occ_y[0]) - _PAD, 0), min(int(occ_y[-1]) + _PAD + 1, p.shape[1])
-        i0, i1 = max(int(occ_x[0]) - _PAD, 0), min(int(occ_x[-1]) + _PAD + 1, p.shape[2])
-        p = p[:, j0:j1, i0:i1]
-        self.p = p
+        j0, j1, i0, i1 = occupied_box(p, _PAD)
+        self.p = np.ascontiguousarray(p[:, j0:j1, i0:i1])
         self.cell = cell
-        area = cell[0] * cell[1]
         self.xc = xc[i0:i1]
         self.yc = yc[j0:j1]
         self.offsets = offsets
         self.headings = headings
-        self.area = area
+        self.area = cell[0] * cell[1]
+        # where the crop sits in the root's window (the search shares map reads over that window)
+        self.origin = (origin[0] + j0, origin[1] + i0)
+        self.window = (xc, yc) if window is None else window
+        self._disp: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
 
     @cached_property
     def entropy(self) -> float:  # type: ignore[override]
@@ -135,24 +142,28 @@ class GridNode(Node):
 
     def predict(self, plan: Setup) -> Pred:
         """Move every layer rigidly along each arc, diffuse it and predict the readings (see :meth:`Node.predict`)."""
-        pc = self.p
-        for ax, ker in ((-1, plan.kernels[0]), (-2, plan.kernels[1])):
-            if ker.size > 1:
-                pc = ndimage.convolve1d(pc, ker, axis=ax, mode="constant", cval=0.0)
-        thr = plan.mass_floor * float(pc.max())
-        j, i, k = np.nonzero(np.transpose(pc, (1, 2, 0)) > thr)  # sorted by cell, then layer
-        nx = pc.shape[2]
-        mass = pc[k, j, i]
+        # the arc's diffusion (scipy's convolve1d to the bit) and the cells above the floor sorted by
+        # cell then layer in one compiled pass; their masses normalised by numpy's sum
+        (kx, ky), (sx, sy) = plan.kernels, plan.kernel_sym
+        if sx and sy:
+            _, j, i, k, mass = diffuse_units(self.p, kx, ky, plan.mass_floor)
+        else:  # an asymmetric kernel (not a discrete Gaussian): scipy diffuses, the kernel selects
+            pc = self.p
+            for ax, ker in ((-1, kx), (-2, ky)):
+                if ker.size > 1:
+                    pc = ndimage.convolve1d(pc, ker, axis=ax, mode="constant", cval=0.0)
+            _, j, i, k, mass = diffuse_units(np.ascontiguousarray(pc), _NO_KERNEL, _NO_KERNEL, plan.mass_floor)
         mass = mass / mass.sum()
-        lab = j * nx + i
+        nx = self.p.shape[2]
         s = plan.subcells
-        ddx, ddy = plan.arcs.displacement(self.headings)  # (A, layers)
+        ddx, ddy = plan.displacement(self.headings)  # (A, layers)
+        self._disp = (ddx, ddy)  # for the children (the search moves them along the same arcs)
         # cell-averaged likelihood: the reading anywhere in a (sub)cell, linearised map
         sub_cell = (self.cell[0] / s, self.cell[1] / s) if plan.cell_likelihood else None
         if s == 1:
             # the moved cell centres of a layer form a tensor grid: read by column and row
-            starts = np.arange(lab.size + 1, dtype=np.int64) if self.p.shape[0] == 1 else label_starts(lab)
-            h, sig = plan.read_grid(self.xc, self.yc, self.offsets, self.headings, ddx, ddy, (j, i, k), sub_cell)
+            starts = np.arange(j.size + 1, dtype=np.int64) if self.p.shape[0] == 1 else label_starts(j * nx + i)
+            h, sig = plan.read_cells(self, ddx, ddy, (j, i, k), sub_cell)
             return Pred(mass, starts, None, None, None, None, h, sig, {"j": j, "i": i, "k": k})
         pos0 = np.column_stack([self.xc[i] + self.offsets[k, 0], self.yc[j] + self.offsets[k, 1]])
         # each cell read at s x s points spread uniformly over it (its mass shared equally)
@@ -161,7 +172,7 @@ class GridNode(Node):
         pos0 = (pos0[:, None, :] + sub[None, :, :]).reshape(-1, 2)
         mass = np.repeat(mass / (s * s), s * s)
         k = np.repeat(k, s * s)
-        lab = np.repeat(lab, s * s)
+        lab = np.repeat(j * nx + i, s * s)
         starts = label_starts(lab)
         head0 = self.headings[k]
         # displacement per layer, gathered per unit
@@ -175,9 +186,27 @@ class GridNode(Node):
         p = np.zeros_like(self.p)
         w = weights.reshape(j.size, -1).sum(axis=1)
         p[k, j, i] = np.where(w >= 1e-300, w, 0.0)
-        ddx, ddy = arcs.displacement(self.headings)
+        return self._moved(p, a, arcs)
+
+    def reading_child(self, pred: Pred, a: int, arcs: Arcs, z: float, sigma: float) -> GridNode | None:
+        """Return the posterior node after arc ``a`` and reading ``z`` (nT), ``None`` if no cell can give it.
+
+        :meth:`child` with the reading's likelihood (:meth:`Pred.likelihood`, reading noise
+        ``sigma``) in one compiled pass, for whole cells (``pred.pos0`` is ``None``).
+        """
+        j, i, k = pred.extra["j"], pred.extra["i"], pred.extra["k"]
+        sig = pred.sig[a] if pred.sig is not None else np.zeros(0)
+        w = posterior_weights(pred.mass, pred.h[a], sig, float(sigma), float(z))
+        s = float(w.sum())
+        if not s > 0:
+            return None
+        return self._moved(scatter_cells(self.p.shape, w / s, j, i, k), a, arcs)
+
+    def _moved(self, p: NDArray[np.float64], a: int, arcs: Arcs) -> GridNode:
+        ddx, ddy = arcs.displacement(self.headings) if self._disp is None else self._disp
         off = self.offsets + np.column_stack([ddx[a], ddy[a]])
-        return GridNode(p, self.xc, self.yc, off, self.headings + arcs.turn[a], self.cell)
+        return GridNode(p, self.xc, self.yc, off, self.headings + arcs.turn[a], self.cell, self.origin,
+                        self.window)
 
 
 class ParticleNode(Node):
@@ -213,16 +242,21 @@ class ParticleNode(Node):
 
     def predict(self, plan: Setup) -> Pred:
         """Move every particle along each arc with its own heading and predict the readings."""
-        dx, dy = plan.arcs.displacement(self.head)
-        h, _ = plan.read(self.pos, self.head, dx, dy)
+        dx, dy, h = plan.read_particles(self.pos, self.head)
         return Pred(self.w, self.starts, self.pos, self.head, dx, dy, h)
 
     def child(self, pred: Pred, a: int, arcs: Arcs, weights: NDArray[np.float64]) -> Node:
-        """Return the posterior node after arc ``a`` (see :meth:`Node.child`)."""
+        """Return the posterior node after arc ``a`` (see :meth:`Node.child`).
+
+        The reading branches of one arc share the moved positions and headings (the same arrays),
+        so a look-ahead reads the map once for all of them (:meth:`Setup.read_particles`).
+        """
         if pred.dx is None or pred.dy is None:  # pragma: no cover - a particle node's Pred keeps them
             raise RuntimeError("a particle node's prediction must keep the displacements")
-        pos = self.pos + np.column_stack([pred.dx[a], pred.dy[a]])
-        return ParticleNode(pos, self.head + arcs.turn[a], weights, self.starts, self.area)
+        moved = pred.moved.get(a)
+        if moved is None:
+            moved = pred.moved[a] = (self.pos + np.column_stack([pred.dx[a], pred.dy[a]]), self.head + arcs.turn[a])
+        return ParticleNode(moved[0], moved[1], weights, self.starts, self.area)
 
 
 def node_from_belief(

@@ -29,6 +29,7 @@ from magopt.estimation.belief import Belief, ParticleBelief, as_belief
 from magopt.estimation.grid_belief import GridBelief, as_cell, discrete_gaussian
 from magopt.estimation.vehicle import wrap_angle
 from magopt.guidance.planners.base import Plan, Planner, PlanStatus
+from magopt.guidance.planners.eer._grid import kernel_symmetric
 from magopt.guidance.planners.eer._model import (
     Setup,
     info_statistics,
@@ -45,8 +46,11 @@ from magopt.guidance.problem import GuidanceProblem
 
 __all__ = ["BELIEF_MODES", "EERPlanner"]
 
-#: Per-level arcs, diffusion kernels (x, y), reading noise (nT) and summed information stage weights.
-_Consts = tuple[list[Arcs], list[tuple[NDArray[np.float64], NDArray[np.float64]]], list[float], list[float]]
+#: Per-level arcs, diffusion kernels (x, y), reading noise (nT), summed information stage weights,
+#: whether each kernel is symmetric (scipy's branch, :func:`~magopt.guidance.planners.eer._grid.kernel_symmetric`)
+#: and the goal stage weights of the path from the root to the level's end.
+_Consts = tuple[list[Arcs], list[tuple[NDArray[np.float64], NDArray[np.float64]]], list[float], list[float],
+                list[tuple[bool, bool]], list[NDArray[np.float64]]]
 
 #: Allowed ``belief`` values of :class:`EERPlanner`.
 BELIEF_MODES: tuple[str, ...] = ("grid", "particles")
@@ -329,7 +333,10 @@ class EERPlanner(Planner):
             done += m
         if len(self._const_cache) > 8:  # a few cell sizes at most in practice
             self._const_cache.clear()
-        out = (arcs, kernels, sigmas, weights)
+        sym = [(kernel_symmetric(kx), kernel_symmetric(ky)) for kx, ky in kernels]
+        ends = np.cumsum(self.arc_lengths)
+        goal_w = [np.ascontiguousarray(prob.stage_weights(int(n))[0], dtype=float) for n in ends]
+        out = (arcs, kernels, sigmas, weights, sym, goal_w)
         self._const_cache[key] = (prob, out)
         return out
 
@@ -342,7 +349,7 @@ class EERPlanner(Planner):
         else:
             area = self.cell * self.cell
             dxc = dyc = 0.0
-        arcs, kernels, sigmas, weights = self._constants(dxc, dyc)
+        arcs, kernels, sigmas, weights, sym, goal_w = self._constants(dxc, dyc)
         grads = self._lattice()
         centers, scales = [], []
         cov = np.asarray(belief.cov, dtype=float)[:2, :2]
@@ -356,6 +363,9 @@ class EERPlanner(Planner):
             problem=prob,
             level_arcs=arcs,
             level_kernels=kernels,
+            level_kernel_sym=sym,
+            share_reads=self.depth > 1,
+            level_goal_w=goal_w,
             level_sigma=sigmas,
             level_info_weight=weights,
             area=area,

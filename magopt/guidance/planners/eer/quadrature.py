@@ -37,20 +37,39 @@ _MAX_Z = 200_000  # most z nodes of one quadrature grid
 
 @numba.njit(cache=True, nogil=True)
 def _unit_args(  # pragma: no cover - compiled
-    h: _F, q: _F, sig: _F, z0: float, dz: float, rcut: float, nz: int, t0s: _I, t1s: _I, xs: _F, qs: _F
-) -> None:
-    """First pass of :func:`_zsums`: each unit's node range and the arguments of its three exponentials.
+    h: _F, q: _F, sig: _F, dz_min: float, rcut: float, max_z: int
+) -> tuple[float, float, int, _I, _I, _F, _F, int]:
+    """First pass of :func:`_zsums`: the node grid, then each unit's node range and exponential arguments.
 
-    For unit ``i`` of action ``a`` (live, inside, with a node in range): ``t0s, t1s`` its first
-    and last node (``t1s < t0s`` marks a unit to skip), ``xs[0] = -r^2 / 2`` (``r`` the standardised
-    distance of node ``t0``), ``xs[1] = -r d - d^2 / 2``, ``xs[2] = -d^2`` (``d = dz / sig``) and
-    ``qs = q / sig``. The exponentials and the log are then taken in one vectorised call each.
+    The grid (:func:`_zrange`): from the smallest finite reading less ``rcut`` times the widest
+    width to the largest plus as much, spacing ``max(dz_min, extent / max_z)``; ``nz = 0`` when
+    no live unit has a finite reading. For unit ``i`` of action ``a`` (live, inside, with a node in
+    range): ``t0s, t1s`` its first and last node (``t1s < t0s`` marks a unit to skip), ``xs[0] =
+    -r^2 / 2`` (``r`` the standardised distance of node ``t0``), ``xs[1] = -r d - d^2 / 2``, ``xs[2]
+    = -d^2`` (``d = dz / sig``) and ``qs = q / sig``; ``cap`` the units' nodes in all. The
+    exponentials and the log are then taken in one vectorised call each.
+
+    Returns ``(z0, dz, nz, t0s, t1s, xs, qs, cap)``.
     """
     na, n = h.shape
+    lo, hi, smax = _zrange(h, q, sig)
+    t0s = np.empty((na, n), dtype=np.int64)
+    t1s = np.empty((na, n), dtype=np.int64)
+    xs = np.empty((3, na, n))
+    qs = np.empty((na, n))
+    if not smax > 0:
+        return 0.0, 1.0, 0, t0s, t1s, xs, qs, 0
+    pad = rcut * smax
+    lo -= pad
+    hi += pad
+    dz = max(dz_min, (hi - lo) / max_z)
+    nz = math.floor((hi - lo) / dz) + 2
+    z0 = lo
+    cap = 0
     for a in range(na):
         for i in range(n):
             qi = q[i]
-            hi = h[a, i]
+            hv = h[a, i]
             si = sig[a, i]
             t0s[a, i] = 0
             t1s[a, i] = -1
@@ -58,39 +77,47 @@ def _unit_args(  # pragma: no cover - compiled
             xs[1, a, i] = 0.0
             xs[2, a, i] = 0.0
             qs[a, i] = 1.0
-            if qi <= 0.0 or not (hi == hi) or not (si > 0.0):
+            if qi <= 0.0 or not (hv == hv) or not (si > 0.0):
                 continue
             inv = 1.0 / si
             wd = rcut * si
-            t0 = max(math.ceil((hi - wd - z0) / dz), 0)
-            t1 = min(math.floor((hi + wd - z0) / dz), nz - 1)
+            t0 = max(math.ceil((hv - wd - z0) / dz), 0)
+            t1 = min(math.floor((hv + wd - z0) / dz), nz - 1)
             if t1 < t0:
                 continue
             d = dz * inv
-            r = (z0 + t0 * dz - hi) * inv
+            r = (z0 + t0 * dz - hv) * inv
             t0s[a, i] = t0
             t1s[a, i] = t1
             xs[0, a, i] = -0.5 * r * r
             xs[1, a, i] = -r * d - 0.5 * d * d
             xs[2, a, i] = -d * d
             qs[a, i] = qi * inv
+            cap += t1 - t0 + 1
+    return z0, dz, nz, t0s, t1s, xs, qs, cap
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, fastmath={"contract"})
 def _zsums_pass(  # pragma: no cover - compiled
-    h: _F, sig: _F, starts: _I, z0: float, dz: float, t0s: _I, t1s: _I, ex: _F, xs: _F, qs: _F, lq: _F,
-    e: _F, sacc: _F, buf: _F, pv: _F, pend: _I,
-) -> None:
+    h: _F, starts: _I, nz: int, cap: int, t0s: _I, t1s: _I, ex: _F, xs: _F, qs: _F, lq: _F,
+) -> tuple[_F, _F, _F, _I]:
     """Second pass of :func:`_zsums`: advance each unit's Gaussian along its nodes and accumulate.
 
     ``e[a, t] += S_lt`` per node; ``sacc[a] += sum_t S_lt log S_lt`` (only its sum over the nodes
     enters the entropy, so it stays in a register). For a one-unit label ``log S_t`` follows
     its own exact recurrence ``L_{t+1} = L_t + l_t``, ``l_{t+1} = l_t - d^2`` (``l_t = log c_t``);
     even and odd nodes run as two interleaved chains. A pooled label's node values ``S_lt > 0``
-    are written to ``pv`` (action ``a``'s up to ``pend[a]``) for one vectorised ``S log S``.
+    are written to ``pv`` (action ``a``'s up to ``pend[a]``; at most ``cap`` in all) for one
+    vectorised ``S log S``. Returns ``(e, sacc, pv, pend)``.
     """
     na = h.shape[0]
     nl = starts.size - 1
+    e = np.zeros((na, nz))
+    sacc = np.zeros(na)
+    pooled = nl < h.shape[1]
+    buf = np.zeros(nz if pooled else 0)
+    pv = np.empty(cap if pooled else 0)
+    pend = np.zeros(na, dtype=np.int64)
     np_ = 0
     for a in range(na):
         acc = 0.0
@@ -166,6 +193,7 @@ def _zsums_pass(  # pragma: no cover - compiled
                     buf[t] = 0.0
         sacc[a] += acc
         pend[a] = np_
+    return e, sacc, pv, pend
 
 
 def _zsums(
@@ -173,43 +201,45 @@ def _zsums(
     q: NDArray[np.float64],
     sig: NDArray[np.float64],
     starts: NDArray[np.int64],
-    z0: float,
-    dz: float,
+    dz_min: float,
     rcut: float,
-    e: NDArray[np.float64],
-    sacc: NDArray[np.float64],
-    buf: NDArray[np.float64],
-) -> None:
-    """Accumulate, per z node, the evidence ``e_t = sum_l S_lt``, and ``sacc = sum_t sum_l S_lt log S_lt``.
+) -> tuple[float, float, NDArray[np.float64], NDArray[np.float64]] | None:
+    """Return the node grid, the evidence ``e_t = sum_l S_lt`` per node and ``sacc = sum_t sum_l S_lt log S_lt``.
 
     ``S_lt = sum_{i in label l} (q_i / sig_i) exp(-(z_t - h_i)^2 / (2 sig_i^2))``; units sorted by
-    label with boundaries ``starts``; ``h`` and ``sig`` of shape (A, N), ``e`` (A, nz), ``sacc``
-    (A,), each unit's Gaussian cut at ``rcut`` sigmas. Along the uniform z nodes the Gaussian is
-    advanced by the exact recurrence ``g_{k+1} = g_k c_k, c_{k+1} = c_k exp(-d^2)`` (``d = dz /
-    sig``): two products per node instead of an ``exp``. The three exponentials and the log each
-    unit still needs are taken by numpy's vectorised ``exp``/``log`` between two compiled passes:
-    with about 24 nodes per unit they were a third of the time as scalar calls.
+    label with boundaries ``starts``; ``h`` and ``sig`` of shape (A, N), each unit's Gaussian cut
+    at ``rcut`` sigmas, nodes spaced ``dz_min`` (or wider, at most ``_MAX_Z`` of them). Along the
+    uniform z nodes the Gaussian is advanced by the exact recurrence ``g_{k+1} = g_k c_k, c_{k+1}
+    = c_k exp(-d^2)`` (``d = dz / sig``): two products per node instead of an ``exp``. The three
+    exponentials and the log each unit still needs are taken by numpy's vectorised ``exp``/``log``
+    between the two compiled passes: with about 24 nodes per unit they were a third of the time
+    as scalar calls. Returns ``(z0, dz, e (A, nz), sacc (A,))``, or ``None`` when no live unit
+    has a finite reading.
     """
+    z0, dz, nz, t0s, t1s, xs, qs, cap = _unit_args(h, q, sig, dz_min, rcut, _MAX_Z)
+    if nz == 0:
+        return None
     na, n = h.shape
-    t0s = np.empty((na, n), dtype=np.int64)
-    t1s = np.empty((na, n), dtype=np.int64)
-    xs = np.empty((3, na, n))
-    qs = np.empty((na, n))
-    _unit_args(h, q, sig, z0, dz, rcut, e.shape[1], t0s, t1s, xs, qs)
     ex = np.exp(xs)
     lq = np.log(qs)
-    pooled = starts.size - 1 < n
-    # a pooled label's nodes are the union of its units' ranges: at most their total length
-    cap = int(np.maximum(t1s - t0s + 1, 0).sum()) if pooled else 0
-    pv = np.empty(cap)
-    pend = np.zeros(na, dtype=np.int64)
-    _zsums_pass(h, sig, starts, z0, dz, t0s, t1s, ex, xs, qs, lq, e, sacc, buf, pv, pend)
-    if pooled:
+    e, sacc, pv, pend = _zsums_pass(h, starts, nz, cap, t0s, t1s, ex, xs, qs, lq)
+    if starts.size - 1 < n:  # pooled labels
         done = 0
         for a in range(na):
             v = pv[done:pend[a]]
             sacc[a] += float(np.sum(v * np.log(v)))  # not np.dot: BLAS threads stall on a busy machine
             done = int(pend[a])
+    return z0, dz, e, sacc
+
+
+@numba.njit(cache=True, nogil=True)
+def _close(e: _F, sacc: _F, log_area: float) -> _F:  # pragma: no cover - compiled
+    """Return the expected posterior entropy per action, ``log(area) - acc / tot`` (NaN where ``tot <= 0``)."""
+    tot, acc = entropy_sums(e, sacc)
+    eh = np.empty(tot.shape[0])
+    for a in range(tot.shape[0]):
+        eh[a] = log_area - acc[a] / tot[a] if tot[a] > 0.0 else math.nan
+    return eh
 
 
 @numba.njit(cache=True, nogil=True)
@@ -293,23 +323,11 @@ def quadrature(
     h = np.ascontiguousarray(h, dtype=np.float64)
     q = np.ascontiguousarray(q, dtype=np.float64)
     sg = np.full(h.shape, float(sigma)) if sig is None else np.ascontiguousarray(sig, dtype=np.float64)
-    lo, hi, smax = _zrange(h, q, sg)
-    if not smax > 0:
+    out = _zsums(h, q, sg, starts, z_step * sigma, RCUT)
+    if out is None:
         return ZGrid(0.0, 1.0, np.zeros((na, 1)), np.full(na, math.nan))
-    pad = RCUT * smax
-    lo -= pad
-    hi += pad
-    dz = max(z_step * sigma, (hi - lo) / _MAX_Z)
-    nz = math.floor((hi - lo) / dz) + 2
-    e = np.zeros((na, nz))
-    sacc = np.zeros(na)
-    buf = np.zeros(nz)
-    _zsums(h, q, sg, starts, lo, dz, RCUT, e, sacc, buf)
-    tot, acc = entropy_sums(e, sacc)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        eh = math.log(area) - acc / tot
-    eh[~(tot > 0)] = math.nan
-    return ZGrid(lo, dz, e, eh)
+    lo, dz, e, sacc = out
+    return ZGrid(lo, dz, e, _close(e, sacc, math.log(area)))
 
 
 def label_starts(labels: NDArray[np.int64]) -> NDArray[np.int64]:

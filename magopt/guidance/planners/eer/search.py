@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from magopt.guidance.planners.eer._model import Setup
-from magopt.guidance.planners.eer._nodes import Node
+from magopt.guidance.planners.eer._nodes import GridNode, Node
 from magopt.guidance.planners.eer.quadrature import hist_entropy, quadrature, strata
 
 __all__ = ["Result", "search"]
@@ -121,11 +121,17 @@ def search(
         total = 0.0
         seq = np.concatenate([prefix, arcs.omega[a]])
         for zr, wt in strata(zg, a, branches):
-            lik = pred.likelihood(a, zr, setup.sigma)
-            s = float(lik.sum())
-            if not s > 0:
-                continue
-            child = node.child(pred, a, arcs, lik / s)
+            child: Node | None
+            if isinstance(node, GridNode) and pred.pos0 is None:  # whole cells: one compiled pass
+                child = node.reading_child(pred, a, arcs, zr, setup.sigma)
+                if child is None:
+                    continue
+            else:
+                lik = pred.likelihood(a, zr, setup.sigma)
+                s = float(lik.sum())
+                if not s > 0:
+                    continue
+                child = node.child(pred, a, arcs, lik / s)
             sub = search(child, setup, level + 1, seq, beam=beam, root_beam=root_beam, branches=branches)
             setup.use_level(level)
             kids.append((wt, sub))

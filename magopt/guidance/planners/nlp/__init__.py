@@ -26,13 +26,34 @@ parameters and the initial guess.
 Two exact representations of the map (``backend``):
 
 * ``"sx"`` (default) — the bicubic pieces of the map's spline
-  (:attr:`MagneticMap.table`) in the window of cells the horizon can reach
-  (a square of half-width ``H l`` around the planning position), written as
-  SX polynomials selected by comparisons (:class:`LocalField`). The window's
+  (:attr:`MagneticMap.table`) in a window of cells per stage, written as SX
+  polynomials selected by comparisons (:class:`LocalField`). The windows'
   coefficients are NLP *parameters*, so moving to a new region only changes
   parameter values. The whole NLP is then SX and IPOPT gets its exact Hessian
-  from an expanded graph. It equals the numpy face to round-off wherever the
-  horizon can go (tested to 1e-9).
+  from an expanded graph. Inside its window the field equals the numpy face
+  to round-off (tested to 1e-9).
+
+  *Trust-region windows* (``window_cells``, default 3): stage ``j``'s window
+  is a fixed number of cells per axis (the same rule on every map, whatever
+  its cell size) centred on the stage's position in the solve's start, and
+  its box is a bound on that stage's position (intersected with the map's
+  inner bounds; bounds cost IPOPT nothing and need no rebuild). When a
+  solution sits on a window bound (not on a map bound), the planner recentres
+  that stage's window on the solution and re-solves warm from it (up to
+  ``window_rounds`` times; ``Plan.info["window_rounds"]``). With no window
+  bound active the solution is a KKT point of the unwindowed problem (the
+  field is exact inside each window); if one still is after the rounds the
+  plan is ``ACCEPTABLE`` with ``info["window_active"]``. A stage whose whole
+  reach (a square of half-width ``j l``) fits in that many cells keeps its
+  whole-reach window and no window bound, so at short horizons (``H l`` up
+  to about one cell) the NLP is the whole-reach one. ``window_cells=None``
+  gives every stage its whole-reach window (the NLP before issue 15; the
+  default of ``init="multistart"``, whose constant-turn starts lie far from
+  the optimum: there the windows' path of recentred warm solves ends in
+  worse local optima than IPOPT's long steps). Cold solves from the
+  screened guesses and from DP seeds end with no window bound active in
+  nearly every case measured (20-30 random states per map, H = 8 and 20),
+  and the warm solves of a closed loop need no rounds.
 * ``"mx"`` — :meth:`GuidanceProblem.casadi_path_cost` on the degree-5 MX
   B-spline of :func:`magopt.guidance.objectives.casadi_field` (not expandable; kept as
   the reference and measured in ``benchmarks/dp_vs_nlp.py``).
@@ -77,29 +98,56 @@ optimum sits on one IPOPT's Newton steps cycle until the iteration limit.
 When that happens the planner pins the position coordinate nearest to a
 cell edge onto the edge (its bounds, no rebuild) and solves again (up to
 ``kink_rounds`` times); on the edge the problem is smooth. Such plans have
-status ``ACCEPTABLE`` and ``info["pinned"] > 0``.
+status ``ACCEPTABLE`` and ``info["pinned"] > 0``. A warm solve (6-8
+iterations when it converges) is taken to cycle after ``kink_iter``
+iterations (15) rather than at ``max_iter`` (40): on lab at H = 20 this cut
+the mean iterations of a closed loop's warm plans from 22 to 15 and their
+90th-percentile time by about a quarter, at the same plans. When no
+coordinate is near an edge the solve goes on from where it stopped.
 
 Hessian: IPOPT's exact Hessian works on both backends (four derivatives of
 the map exist) and is the default; L-BFGS (``IpoptOptions(hessian=
 "limited-memory")``) needs two to three times the iterations and more time
 (``benchmarks/dp_vs_nlp.py``).
 
-Where the time goes (``benchmarks/nlp.py``): about 90 % of a warm ``plan()``
-is IPOPT, and about half of that is evaluating the NLP's functions in
-CasADi's SX virtual machine. The ``"sx"`` map picks each stage's cell by
-comparisons over its whole window, so at H = 20 the objective is about
-43,000 instructions, its gradient 52,000 and the Hessian of the Lagrangian
-86,000, most of them the window selection (12,000 coefficient parameters).
-Tolerances, warm-start ``mu_init`` and linear-solver scaling change neither
-the iterations (6-8 per warm solve) nor the time measurably.
-``IpoptOptions(jit=True)`` compiles the same functions to native code: the
-same iterates at about a third of the time, after a compile of minutes.
+Where the time goes (``benchmarks/nlp.py``, lab, H = 20, a warm solve of 6-7
+iterations): about 80 % of a warm ``plan()`` is IPOPT's solve, the rest
+Python (guess screening, the exact numpy cost of the result, parameters;
+about 1 ms). The solver is called through CasADi's buffer interface
+(:class:`~magopt.guidance.planners.nlp._call.BufferedCall`: fixed numpy
+arrays in and out): the dictionary call's conversions of the 3,000
+parameters and the outputs cost 0.5-1 ms per plan (6-12 %, measured
+interleaved; identical plans). With whole-reach windows the ``"sx"`` map picked each stage's
+cell by comparisons over everything the stage could reach: the objective
+was about 43,000 SX instructions, its gradient 52,000 and the Hessian of
+the Lagrangian 86,000 (12,000 coefficient parameters), and evaluating them
+was about 3.7 ms of a solve. With the 3 x 3-cell trust-region windows they
+were 15,000 / 23,000 / 52,000 (3,000 parameters), about 1.9 ms: what was
+left of the Hessian was the metric's derivatives (a stage with a one-cell
+window cost about 1,800 Hessian instructions; CasADi's common-subexpression
+elimination removes only about 10 %). The field's gradient and Hessian are
+therefore written out as the cell polynomial's derivative polynomials
+(:meth:`LocalField.derivatives`, equal to round-off) instead of automatic
+differentiation of its value: 12,700 / 16,100 / 28,800 instructions, about
+1.2 ms per warm solve.
+IPOPT itself (MUMPS on the 140-row KKT system, its set-up per call) is
+about 0.75 ms per solve plus 0.35 ms per iteration; SPRAL is slower, HSL
+solvers are not bundled; tolerances, warm-start ``mu_init`` and linear-solver
+scaling change neither the iterations nor the time measurably. Warm plans
+that end up at a kink of the spline (below) take 40-130 iterations and set
+the 90th percentile. ``IpoptOptions(jit=True)`` compiles the same functions
+to native code once per NLP into a disk cache (compile about 15-20 s at
+H = 20 with the windows, about 100 s without; loaded from the cache in
+under half a second): the same iterates with about 0.3 ms of function
+evaluations per solve.
 
 Modules
 -------
 * :mod:`~magopt.guidance.planners.nlp.options` — :class:`IpoptOptions` and the allowed option names;
 * :mod:`~magopt.guidance.planners.nlp.local_field` — :class:`LocalField`, the ``"sx"`` map;
-* :mod:`~magopt.guidance.planners.nlp._transcription` — the symbolic NLP and its IPOPT solves;
+* :mod:`~magopt.guidance.planners.nlp._transcription` — the symbolic NLP, its windows and its IPOPT solves;
+* :mod:`~magopt.guidance.planners.nlp._compiled` — the compiled NLP library and its disk cache (``jit``);
+* :mod:`~magopt.guidance.planners.nlp._call` — the solver called through fixed numpy buffers;
 * :mod:`~magopt.guidance.planners.nlp.planner` — :class:`NLPPlanner` (guesses, warm start, fallbacks);
 * :mod:`~magopt.guidance.planners.nlp.derivatives` — :func:`check_derivatives`.
 

@@ -17,10 +17,12 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -28,6 +30,8 @@ from numpy.typing import NDArray
 
 from magopt._signals import honour_interrupts
 from magopt.guidance.metrics import MIN_EIG_SMOOTH, casadi_metric, metric_id, trace_inverse
+from magopt.guidance.planners.nlp._call import BufferedCall
+from magopt.guidance.planners.nlp._compiled import compiled_library
 from magopt.guidance.planners.nlp.local_field import LocalField
 from magopt.guidance.planners.nlp.options import SUCCESS_STATUSES, IpoptOptions
 from magopt.guidance.problem import GuidanceProblem
@@ -88,13 +92,12 @@ def sx_cost(problem: GuidanceProblem, fields: Sequence[LocalField], S: Any, goal
             return fn
         xi = ca.SX.sym("xi", 2)
         P = ca.SX.sym("P", f.n_params)
-        g_xi = ca.gradient(f.symbolic(xi, P), xi)
+        g_xi, H_xi = f.derivatives(xi, P)
         grad = g_xi / ell  # nT/m
         if problem.stage_additive:
             th = ca.SX.sym("theta")
             rows = [grad.T]
             if int(problem.lie_order) >= 2:
-                H_xi = ca.jacobian(g_xi, xi)
                 # l * Hessian(m) * [cos, sin] with Hessian(m) = H_xi / l^2
                 rows.append((ca.mtimes(H_xi, ca.vertcat(ca.cos(th), ca.sin(th))) / ell).T)
             obs = ca.vertcat(*rows)
@@ -156,20 +159,31 @@ class Solve:
 
 @dataclass(frozen=True)
 class Context:
-    """Numeric data of one planning call."""
+    """Numeric data of one solve: parameters, bounds and (trust-region windows) the stages' window bounds.
+
+    ``win_lo`` and ``win_hi`` (shape (H, 2), NLP coordinates) hold the
+    bounds of each stage's position that come from its window (``-inf`` /
+    ``inf`` where the map's inner bound is the tighter one, or with the
+    whole-reach windows); ``first`` (shape (H, 2)) the trust-region windows' first cells (-1 for a
+    stage with a whole-reach window).
+    """
 
     p: NDArray[np.float64]
     lbx: NDArray[np.float64]
     ubx: NDArray[np.float64]
     lbg: NDArray[np.float64]
     ubg: NDArray[np.float64]
+    win_lo: NDArray[np.float64] | None = None
+    win_hi: NDArray[np.float64] | None = None
+    first: NDArray[np.int64] | None = None
 
 
 class Transcription:
     """The multiple-shooting NLP of a problem (symbolic, built once) and its IPOPT solvers."""
 
     def __init__(
-        self, problem: GuidanceProblem, backend: str, phi_max: float, dphi_max: float | None, ipopt: IpoptOptions
+        self, problem: GuidanceProblem, backend: str, phi_max: float, dphi_max: float | None, ipopt: IpoptOptions,
+        window: int | None = None,
     ) -> None:
         import casadi as ca
 
@@ -178,6 +192,8 @@ class Transcription:
         self.phi_max = phi_max
         self.dphi_max = dphi_max
         self.ipopt = ipopt
+        # trust-region windows (backend "sx"): `window` cells per axis around each stage's start point
+        self.window = window if backend == "sx" else None
         H = int(problem.horizon)
         self.H = H
         ell = problem.vehicle.step_length
@@ -186,13 +202,28 @@ class Transcription:
         phi = sym.sym("phi", H)
         Xi = sym.sym("X", 3, H)
         head = sym.sym("p", 6)  # origin x, origin y (m), theta0 (rad), goal (NLP coords), previous turn (rad)
-        # stage j's window covers every position j steps can reach (a constraint violation of 1e-8
-        # past the window's edge changes the C^2 spline's value by (1e-8)^3 times its third-derivative jump)
-        self.fields: list[LocalField] = (
-            [LocalField(problem.map.table, j * ell) for j in range(1, H + 1)]
-            if backend == "sx"
-            else []
-        )
+        # stage j's window: `window` cells per axis around its start point, its box a bound on the stage's
+        # position (trust-region windows), or every position j steps can reach (window None). A bound
+        # violation of 1e-8 past a window's edge changes the C^2 spline's value by (1e-8)^3 times its
+        # third-derivative jump.
+        # A stage whose whole reach fits in `window` cells per axis keeps its whole-reach window (exact
+        # wherever it can go, no bound): at short horizons the NLP is the whole-reach one.
+        self.fields: list[LocalField] = []
+        if backend == "sx":
+            self.fields = [LocalField(problem.map.table, j * ell) for j in range(1, H + 1)]
+        self._trust = np.zeros(H, dtype=bool)
+        if backend == "sx" and self.window is not None:
+            trust = LocalField(problem.map.table, cells=self.window)
+            for j, f in enumerate(self.fields):
+                if max(f.nx, f.ny) > self.window:
+                    self.fields[j] = trust
+                    self._trust[j] = True
+            if not np.any(self._trust):
+                self.window = None  # every stage's reach fits: no window bounds at all
+        self._trust_rows = np.flatnonzero(self._trust)
+        self._reach_rows = np.flatnonzero(~self._trust) if self.fields else np.zeros(0, dtype=np.int64)
+        sizes = np.array([f.n_params for f in self.fields], dtype=np.int64)
+        self._offsets = 6 + np.concatenate([[0], np.cumsum(sizes)[:-1]]) if sizes.size else sizes
         Ps = [sym.sym(f"field{j + 1}", f.n_params) for j, f in enumerate(self.fields)]
         params = ca.vertcat(head, *Ps)
         x0 = ca.vertcat(0, 0, head[2])
@@ -221,27 +252,66 @@ class Transcription:
         self.n_g = int(self.nlp["g"].numel())
         tab = problem.map.table
         self._breaks = (np.asarray(tab.bx, dtype=float), np.asarray(tab.by, dtype=float))
-        self._reaches = np.array([f.reach for f in self.fields], dtype=float)
+        self._reaches = np.array([f.reach for f in self.fields], dtype=float)[self._reach_rows]
         # bound templates: turns, then [x, y, theta] per stage (positions set per call, heading free)
         self._lbx = np.concatenate([np.full(H, -phi_max), np.full(3 * H, -np.inf)])
         self._ubx = np.concatenate([np.full(H, phi_max), np.full(3 * H, np.inf)])
-        self._solvers: dict[bool, casadi.Function] = {}
+        self._solvers: dict[tuple[bool, int | None], casadi.Function] = {}
+        self._calls: dict[tuple[bool, int | None], BufferedCall] = {}
+        self._library: Path | None = None
+        self.jit_compiled = False
+        self.jit_seconds = math.nan
         self.solver(False)
-        if ipopt.jit:  # compile both now: not a minute-long stall at the first warm start
+        if ipopt.jit:  # load both now (one compiled library): no stall at the first warm start
             self.solver(True)
 
-    def solver(self, warm: bool) -> casadi.Function:
-        """Return the IPOPT solver (cold or warm-start options), built on first use."""
-        s = self._solvers.get(warm)
+    def solver(self, warm: bool, max_iter: int | None = None) -> casadi.Function:
+        """Return the IPOPT solver (cold or warm-start options, optionally another iteration limit), built on first use.
+
+        With ``IpoptOptions(jit=True)`` all load the NLP's compiled library
+        (:func:`~magopt.guidance.planners.nlp._compiled.compiled_library`).
+        """
+        key = (warm, max_iter)
+        s = self._solvers.get(key)
         if s is None:
             import casadi as ca
 
-            s = ca.nlpsol("nlp_warm" if warm else "nlp", "ipopt", self.nlp, self.ipopt.casadi_options(warm))
-            self._solvers[warm] = s
+            name = ("nlp_warm" if warm else "nlp") + ("" if max_iter is None else f"_{max_iter}")
+            opts = self.ipopt.casadi_options(warm)
+            if max_iter is not None:
+                opts["ipopt.max_iter"] = int(max_iter)
+            if self.ipopt.jit:
+                s = ca.nlpsol(name, "ipopt", str(self.library()), opts)
+            else:
+                s = ca.nlpsol(name, "ipopt", self.nlp, opts)
+            self._solvers[key] = s
         return s
 
-    def context(self, pose: NDArray[np.float64], goal: NDArray[np.float64], phi_prev: float | None) -> Context:
-        """Parameters and bounds of the NLP for one planning call.
+    def library(self) -> Path:
+        """Return the compiled library of the NLP's functions (compiled, or found in the cache, on first use).
+
+        Sets :attr:`jit_compiled` (whether this call compiled it) and
+        :attr:`jit_seconds` (code generation and compile or cache look-up, s).
+        """
+        if self._library is None:
+            import casadi as ca
+
+            t0 = time.perf_counter()
+            plain = ca.nlpsol("nlp_codegen", "ipopt", self.nlp, self.ipopt.casadi_options(False))
+            self._library, self.jit_compiled = compiled_library(plain, self.ipopt.jit_flags, self.ipopt.jit_cache)
+            self.jit_seconds = time.perf_counter() - t0
+        return self._library
+
+    @property
+    def windowed(self) -> bool:
+        """Whether the stages use trust-region windows (bounded, recentred) rather than whole-reach ones."""
+        return self.window is not None
+
+    def context(
+        self, pose: NDArray[np.float64], goal: NDArray[np.float64], phi_prev: float | None,
+        w0: NDArray[np.float64] | None = None,
+    ) -> Context:
+        """Parameters and bounds of the NLP for one solve.
 
         Parameters
         ----------
@@ -251,33 +321,51 @@ class Transcription:
             Goal, metres.
         phi_prev : float or None
             First turn of the previous plan, rad (bounds the first rate change), or ``None``.
+        w0 : ndarray, shape (4 H,), optional
+            The solve's primal start (:meth:`guess`): with trust-region
+            windows, stage ``j``'s window is centred on its position there
+            (default: the straight run from ``pose``).
 
         Returns
         -------
         Context
             Parameter vector and the variable and constraint bounds.
         """
-        prob = self.problem
         H = self.H
         ell = self.ell
         o = pose[:2]
         head = np.array([o[0], o[1], pose[2], (goal[0] - o[0]) / ell, (goal[1] - o[1]) / ell,
                          0.0 if phi_prev is None else phi_prev])
-        # every stage's window from one cell search per axis
-        ci = locate_cells(self._breaks[0], o[0] - self._reaches)
-        cj = locate_cells(self._breaks[1], o[1] - self._reaches)
-        blocks = [f.parameters(o, o, ell, (ci[k], cj[k])) for k, f in enumerate(self.fields)]
-        p = np.concatenate([head, *blocks])
-        (xa, xb), (ya, yb) = prob.inner_bounds
-        lo = np.array([(xa - o[0]) / ell, (ya - o[1]) / ell])
-        hi = np.array([(xb - o[0]) / ell, (yb - o[1]) / ell])
-        # stay clear of the bounds by more than IPOPT's bound relaxation and the constraint tolerance
-        lo = lo + 1e-6 * np.maximum(1.0, np.abs(lo))
-        hi = hi - 1e-6 * np.maximum(1.0, np.abs(hi))
+        lo, hi = self._inner(o)
         lbx = self._lbx.copy()
         ubx = self._ubx.copy()
         lbx[H::3], lbx[H + 1 :: 3] = lo[0], lo[1]
         ubx[H::3], ubx[H + 1 :: 3] = hi[0], hi[1]
+        win_lo = win_hi = first = None
+        blocks: list[Any] = [None] * len(self.fields)
+        # the whole-reach windows from one cell search per axis
+        ci = locate_cells(self._breaks[0], o[0] - self._reaches)
+        cj = locate_cells(self._breaks[1], o[1] - self._reaches)
+        for n, k in enumerate(self._reach_rows):
+            blocks[k] = self.fields[k].parameters(o, o, ell, (ci[n], cj[n]))
+        if self.windowed:
+            if w0 is None:
+                w0 = self.guess(pose, np.zeros(H))
+            rows = self._trust_rows
+            X = w0[H:].reshape(3, H, order="F")
+            f = self.fields[rows[0]]
+            # a start that leaves the map's inner bounds: its windows around the nearest inner point
+            (xa, xb), (ya, yb) = self.problem.inner_bounds
+            centres = np.clip(o[None, :] + ell * X[:2, rows].T, [xa, ya], [xb, yb])
+            i0, j0 = f.centred(centres)
+            first = np.full((H, 2), -1, dtype=np.int64)
+            first[rows, 0], first[rows, 1] = i0, j0
+            for k, b in zip(rows, f.parameters_many(first[rows], o, ell), strict=True):
+                blocks[k] = b
+            win_lo = np.full((H, 2), -np.inf)
+            win_hi = np.full((H, 2), np.inf)
+            win_lo[rows], win_hi[rows] = self._window_bounds(first, o, lo, hi, lbx, ubx, rows)
+        p = np.concatenate([head, *blocks])
         lbg = np.zeros(self.n_g)
         ubg = np.zeros(self.n_g)
         if self.dphi_max is not None:
@@ -286,7 +374,114 @@ class Transcription:
             if phi_prev is None:
                 lbg[self.n_dyn] = -np.inf
                 ubg[self.n_dyn] = np.inf
-        return Context(p, lbx, ubx, lbg, ubg)
+        return Context(p, lbx, ubx, lbg, ubg, win_lo, win_hi, first)
+
+    def _inner(self, o: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Return the problem's inner bounds in NLP coordinates from origin ``o``: ``(lo, hi)``, shape (2,) each."""
+        (xa, xb), (ya, yb) = self.problem.inner_bounds
+        lo = np.array([(xa - o[0]) / self.ell, (ya - o[1]) / self.ell])
+        hi = np.array([(xb - o[0]) / self.ell, (yb - o[1]) / self.ell])
+        # stay clear of the bounds by more than IPOPT's bound relaxation and the constraint tolerance
+        return lo + 1e-6 * np.maximum(1.0, np.abs(lo)), hi - 1e-6 * np.maximum(1.0, np.abs(hi))
+
+    def _window_bounds(
+        self, first: NDArray[np.int64], o: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+        lbx: NDArray[np.float64], ubx: NDArray[np.float64], rows: NDArray[np.int64] | None = None,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Intersect the position bounds of stages ``rows`` (default all) with their windows' boxes (in place).
+
+        Returns the window bounds ``(win_lo, win_hi)``, shape (len(rows), 2):
+        the window's edge where it is tighter than the inner bound ``lo`` /
+        ``hi``, else -inf / inf. Pinned coordinates (``lbx == ubx``) keep their pin.
+        """
+        H = self.H
+        if rows is None:
+            rows = self._trust_rows
+        f = self.fields[int(self._trust_rows[0])]
+        box = (f.box(first[rows, 0], first[rows, 1]) - np.repeat(o, 2)[None, :]) / self.ell
+        w_lo = np.where(box[:, 0::2] > lo[None, :], box[:, 0::2], -np.inf)
+        w_hi = np.where(box[:, 1::2] < hi[None, :], box[:, 1::2], np.inf)
+        for ax in (0, 1):
+            idx = H + 3 * rows + ax
+            free = lbx[idx] != ubx[idx]
+            lbx[idx[free]] = np.maximum(lo[ax], w_lo[free, ax])
+            ubx[idx[free]] = np.minimum(hi[ax], w_hi[free, ax])
+        return w_lo, w_hi
+
+    def window_active(self, ctx: Context, w: NDArray[np.float64], tol: float = 1e-6) -> NDArray[np.bool_]:
+        """Which stages' positions in ``w`` sit on a bound of their window (not on a map bound, not pinned).
+
+        Parameters
+        ----------
+        ctx : Context
+            The solve's context.
+        w : ndarray, shape (4 H,)
+            A primal point (a solution).
+        tol : float
+            Distance to a window edge that counts as on it, step lengths.
+
+        Returns
+        -------
+        ndarray of bool, shape (H, 2)
+            Per stage and axis; all False without trust-region windows.
+        """
+        H = self.H
+        if ctx.win_lo is None or ctx.win_hi is None:
+            return np.zeros((H, 2), dtype=bool)
+        X = w[H:].reshape(3, H, order="F")[:2].T
+        pos = np.stack([H + 3 * np.arange(H), H + 3 * np.arange(H) + 1], axis=1)
+        free = ctx.lbx[pos] != ctx.ubx[pos]
+        on = (X - ctx.win_lo <= tol) | (ctx.win_hi - X <= tol)
+        return on & free
+
+    def recentre(
+        self, ctx: Context, pose: NDArray[np.float64], w: NDArray[np.float64], active: NDArray[np.bool_]
+    ) -> tuple[Context, NDArray[np.int64]]:
+        """Recentre the windows of the stages with an ``active`` window bound on their positions in ``w``.
+
+        Parameters
+        ----------
+        ctx : Context
+            The solve's context (trust-region windows).
+        pose : ndarray, shape (3,)
+            Planning pose (the origin of the NLP coordinates).
+        w : ndarray, shape (4 H,)
+            The solution.
+        active : ndarray of bool, shape (H, 2)
+            :meth:`window_active` of ``w``.
+
+        Returns
+        -------
+        Context
+            The new context (other stages, pins and constraints unchanged).
+        ndarray of int
+            Indices into the primal vector of the coordinates whose bounds changed
+            (their bound multipliers are stale).
+        """
+        if ctx.first is None or ctx.win_lo is None or ctx.win_hi is None:
+            raise ValueError("recentre needs a context with trust-region windows (Transcription(window=k))")
+        H = self.H
+        ell = self.ell
+        o = pose[:2]
+        rows = np.flatnonzero(np.any(active, axis=1) & self._trust)
+        X = w[H:].reshape(3, H, order="F")
+        f = self.fields[int(self._trust_rows[0])]
+        i0, j0 = f.centred(o[None, :] + ell * X[:2, rows].T)
+        first = ctx.first.copy()
+        first[rows, 0], first[rows, 1] = i0, j0
+        p = ctx.p.copy()
+        n = f.n_params
+        for k, b in zip(rows, f.parameters_many(first[rows], o, ell), strict=True):
+            p[self._offsets[k] : self._offsets[k] + n] = b
+        lo, hi = self._inner(o)
+        lbx = ctx.lbx.copy()
+        ubx = ctx.ubx.copy()
+        w_lo, w_hi = self._window_bounds(first, o, lo, hi, lbx, ubx, rows)
+        win_lo = ctx.win_lo.copy()
+        win_hi = ctx.win_hi.copy()
+        win_lo[rows], win_hi[rows] = w_lo, w_hi
+        changed = np.concatenate([H + 3 * rows, H + 3 * rows + 1])
+        return Context(p, lbx, ubx, ctx.lbg, ctx.ubg, win_lo, win_hi, first), changed
 
     def guess(self, pose: NDArray[np.float64], phi: NDArray[np.float64]) -> NDArray[np.float64]:
         """Primal point from turns: the states rolled out from the planning pose."""
@@ -348,11 +543,11 @@ class Transcription:
         lbx = ctx.lbx.copy()
         ubx = ctx.ubx.copy()
         lbx[best[1]] = ubx[best[1]] = best[2]
-        return Context(ctx.p, lbx, ubx, ctx.lbg, ctx.ubg)
+        return dataclasses.replace(ctx, lbx=lbx, ubx=ubx)
 
     def solve(
         self, ctx: Context, w0: NDArray[np.float64], lam_x0: NDArray[np.float64] | None = None,
-        lam_g0: NDArray[np.float64] | None = None,
+        lam_g0: NDArray[np.float64] | None = None, max_iter: int | None = None,
     ) -> Solve:
         """Solve from the primal point ``w0`` (warm with multipliers ``lam_x0``, ``lam_g0``); never raises.
 
@@ -364,6 +559,8 @@ class Transcription:
             Primal start: turns (rad), then ``[xi_x, xi_y, theta]`` per stage.
         lam_x0, lam_g0 : ndarray, optional
             Bound and constraint multipliers of a warm start.
+        max_iter : int, optional
+            Iteration limit of this solve (default :attr:`IpoptOptions.max_iter`).
 
         Returns
         -------
@@ -371,24 +568,25 @@ class Transcription:
             The solution (NaN with an ``"Exception: ..."`` status when CasADi raised).
         """
         warm = lam_x0 is not None and lam_g0 is not None
-        solver = self.solver(warm)
+        solver = self.solver(warm, max_iter)
         args: dict[str, Any] = {"x0": w0, "p": ctx.p, "lbx": ctx.lbx, "ubx": ctx.ubx, "lbg": ctx.lbg, "ubg": ctx.ubg}
         if warm:
             args["lam_x0"] = lam_x0
             args["lam_g0"] = lam_g0
         t0 = time.perf_counter()
         try:
+            call = self._calls.get((warm, max_iter))
+            if call is None:  # fixed numpy arrays in and out: no DM conversions per solve
+                call = self._calls[(warm, max_iter)] = BufferedCall(solver)
             with honour_interrupts():  # issue 13: CasADi swallows Ctrl-C inside IPOPT; raise it again
-                sol = solver(**args)
-            stats = solver.stats()
+                sol = call(**args)
+            stats = call.stats()
             status = str(stats.get("return_status", "unknown"))
             if status == "User_Requested_Stop":  # no callback of ours stops IPOPT: only an interrupt does
                 raise KeyboardInterrupt
             iters = int(stats.get("iter_count", 0))
-            w = np.asarray(sol["x"], dtype=float).ravel()
-            lam_x = np.asarray(sol["lam_x"], dtype=float).ravel()
-            lam_g = np.asarray(sol["lam_g"], dtype=float).ravel()
-            f = float(sol["f"])
+            w, lam_x, lam_g = sol["x"], sol["lam_x"], sol["lam_g"]
+            f = float(sol["f"][0])
         except Exception as exc:  # a solver failure is a status, never an exception
             status = f"Exception: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
             iters = 0

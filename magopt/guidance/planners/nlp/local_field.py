@@ -15,12 +15,14 @@ Examples
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from magopt import _validate as v
+from magopt.errors import InvalidInputError
 from magopt.maps._bicubic import locate_cells
 
 if TYPE_CHECKING:
@@ -66,8 +68,11 @@ def _indicators(x: Any, b: Any, n: int) -> Any:
 class LocalField:
     """The map's bicubic spline over a window of cells, as SX polynomials with parametric coefficients.
 
-    The window holds the fewest cells (``nx`` by ``ny``) that cover any square
-    of half-width ``reach`` of the map. In the NLP's coordinates ``xi`` (metres
+    The window is either a fixed number of cells per axis (``cells``: the
+    NLP's trust-region windows, centred on a point by :meth:`centred`, whose
+    box :meth:`box` bounds the positions that use it) or the fewest cells
+    (``nx`` by ``ny``) that cover any square of half-width ``reach`` of the
+    map (everything a stage can reach). In the NLP's coordinates ``xi`` (metres
     from an origin, divided by a length scale) the field is
     ``h = sum_ab C_ab u^a v^b`` with ``u = (xi_x - bx_i) / wx_i`` in the cell
     ``i`` that holds ``xi_x`` (likewise ``v``), the cell picked by comparisons
@@ -79,8 +84,16 @@ class LocalField:
     ----------
     table : BicubicTable
         The map's table (:attr:`MagneticMap.table`).
-    reach : float
-        Half-width of the squares to cover, metres.
+    reach : float, optional
+        Half-width of the squares to cover, metres (>= 0).
+    cells : int, optional
+        Fixed window size in cells per axis (>= 1; at most the map's cells).
+        Give exactly one of ``reach`` and ``cells``.
+
+    Raises
+    ------
+    InvalidInputError
+        If neither or both of ``reach`` and ``cells`` are given, or one is out of range.
 
     Examples
     --------
@@ -88,16 +101,28 @@ class LocalField:
     >>> f = LocalField(mo.maps.builtin("lab").table, reach=0.25)
     >>> f.shape, f.n_params
     ((3, 3), 158)
+    >>> LocalField(mo.maps.builtin("lab").table, cells=4).shape
+    (4, 4)
     """
 
-    def __init__(self, table: BicubicTable, reach: float) -> None:
+    def __init__(self, table: BicubicTable, reach: float | None = None, cells: int | None = None) -> None:
         self._bx = np.asarray(table.bx, dtype=float)
         self._by = np.asarray(table.by, dtype=float)
         self._coef = np.asarray(table.coef, dtype=float)
-        r = v.nonneg("reach (m)", reach)
-        self.reach = r
-        self.nx = window_cells(self._bx, 2.0 * r)
-        self.ny = window_cells(self._by, 2.0 * r)
+        if (reach is None) == (cells is None):
+            raise InvalidInputError(f"give exactly one of reach and cells, got reach={reach!r}, cells={cells!r}")
+        if cells is not None:
+            k = v.integer("cells", cells, 1)
+            self.reach = math.nan
+            self.cells: int | None = k
+            self.nx = min(k, self._bx.size - 1)
+            self.ny = min(k, self._by.size - 1)
+        else:
+            r = v.nonneg("reach (m)", reach)
+            self.reach = r
+            self.cells = None
+            self.nx = window_cells(self._bx, 2.0 * r)
+            self.ny = window_cells(self._by, 2.0 * r)
         self._blocks: dict[tuple[int, int, float], NDArray[np.float64]] = {}
 
     @property
@@ -111,16 +136,21 @@ class LocalField:
         return 2 * self.nx + 1 + 2 * self.ny + 1 + 16 * self.nx * self.ny
 
     def window(self, center: ArrayLike, cells: tuple[int, int] | None = None) -> tuple[int, int]:
-        """First cell ``(i0, j0)`` of the window covering the square of half-width :attr:`reach` at ``center``.
+        """First cell ``(i0, j0)`` of the window at ``center``.
+
+        With ``reach``: the window covering the square of half-width
+        :attr:`reach` at ``center``; with ``cells``: the window centred on
+        ``center``'s cell (:meth:`centred`).
 
         Parameters
         ----------
         center : array_like, shape (2,)
             Position, metres.
         cells : (int, int), optional
-            The cells of ``center - reach`` by
-            :func:`~magopt.maps._bicubic.locate_cells`, when the caller has
-            located them already (e.g. for several windows in one call).
+            When the caller has located them already (e.g. for several
+            windows in one call): with ``reach``, the cells of ``center -
+            reach`` by :func:`~magopt.maps._bicubic.locate_cells`; with
+            ``cells``, the first cells of :meth:`centred`.
 
         Returns
         -------
@@ -128,10 +158,65 @@ class LocalField:
             Cell indices into the map's table.
         """
         if cells is None:
+            if self.cells is not None:
+                i0, j0 = self.centred(np.asarray(center, dtype=float).reshape(1, 2))
+                return int(i0[0]), int(j0[0])
             c = np.asarray(center, dtype=float)
             cells = (int(locate_cells(self._bx, float(c[0]) - self.reach)),
                      int(locate_cells(self._by, float(c[1]) - self.reach)))
         return min(int(cells[0]), self._bx.size - 1 - self.nx), min(int(cells[1]), self._by.size - 1 - self.ny)
+
+    def centred(self, centres: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """First cells ``(i0, j0)`` of the fixed-size windows centred on the cells of ``centres``.
+
+        A window of ``cells`` cells per axis holds the cell of the centre and
+        ``cells // 2`` cells on each side (an even count puts the extra cell on
+        the side of the cell's half that holds the centre), shifted inside the
+        map at its edges.
+
+        Parameters
+        ----------
+        centres : array_like, shape (m, 2)
+            Window centres, metres.
+
+        Returns
+        -------
+        i0, j0 : ndarray of int64, shape (m,)
+            First cell of each window along x and y.
+
+        Raises
+        ------
+        InvalidInputError
+            If the field was built with ``reach`` instead of ``cells``.
+        """
+        if self.cells is None:
+            raise InvalidInputError("centred windows need a LocalField built with cells=, not reach=")
+        c = np.asarray(centres, dtype=float).reshape(-1, 2)
+        out = []
+        for b, n, col in ((self._bx, self.nx, c[:, 0]), (self._by, self.ny, c[:, 1])):
+            i = locate_cells(b, col)
+            first = i - n // 2
+            if n % 2 == 0:
+                first = first + (col - b[i] >= 0.5 * (b[i + 1] - b[i]))
+            out.append(np.clip(first, 0, b.size - 1 - n).astype(np.int64))
+        return out[0], out[1]
+
+    def box(self, i0: NDArray[np.int64], j0: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Extent of windows: ``[x_lo, x_hi, y_lo, y_hi]`` per window, metres.
+
+        Parameters
+        ----------
+        i0, j0 : ndarray of int, shape (m,)
+            First cells of the windows (:meth:`centred`).
+
+        Returns
+        -------
+        ndarray, shape (m, 4)
+            The windows' edges (the field is exact on the closed box).
+        """
+        i0 = np.asarray(i0, dtype=np.int64)
+        j0 = np.asarray(j0, dtype=np.int64)
+        return np.stack([self._bx[i0], self._bx[i0 + self.nx], self._by[j0], self._by[j0 + self.ny]], axis=-1)
 
     def parameters(
         self, center: ArrayLike, origin: ArrayLike, scale: float, cells: tuple[int, int] | None = None
@@ -147,7 +232,7 @@ class LocalField:
         scale : float
             Length unit of the NLP coordinates, metres (> 0).
         cells : (int, int), optional
-            Located cells of ``center - reach`` (see :meth:`window`).
+            Located cells (see :meth:`window`).
 
         Returns
         -------
@@ -173,21 +258,40 @@ class LocalField:
         out[k : k + ny + 1] = (out[k : k + ny + 1] - o[1]) / s
         return out
 
-    def symbolic(self, xi: Any, P: Any) -> Any:
-        """Return the field at ``xi`` as an SX expression of the parameters ``P``.
+    def parameters_many(
+        self, first: NDArray[np.int64], origin: ArrayLike, scale: float
+    ) -> NDArray[np.float64]:
+        """Parameter vectors of several windows at once (what :meth:`parameters` gives for each).
 
         Parameters
         ----------
-        xi : casadi.SX, shape (2, 1)
-            Position in NLP coordinates.
-        P : casadi.SX, shape (n_params, 1)
-            Parameters (:meth:`parameters`).
+        first : ndarray of int, shape (m, 2)
+            First cells ``(i0, j0)`` of the windows (e.g. :meth:`centred`).
+        origin : array_like, shape (2,)
+            Origin of the NLP coordinates, metres.
+        scale : float
+            Length unit of the NLP coordinates, metres (> 0).
 
         Returns
         -------
-        casadi.SX
-            Scalar field value, nT.
+        ndarray, shape (m, n_params)
+            One window's parameters per row.
         """
+        f = np.asarray(first, dtype=np.int64).reshape(-1, 2)
+        o = np.asarray(origin, dtype=float)
+        s = float(scale)
+        nx, ny = self.nx, self.ny
+        ix = f[:, 0:1] + np.arange(nx + 1)[None, :]  # (m, nx + 1)
+        iy = f[:, 1:2] + np.arange(ny + 1)[None, :]
+        bx = self._bx[ix]
+        by = self._by[iy]
+        c = self._coef[ix[:, :nx, None], iy[:, None, :ny]]  # (m, nx, ny, 4, 4)
+        c = c.reshape(f.shape[0], nx, 16 * ny).transpose(0, 2, 1).reshape(f.shape[0], -1)
+        return np.concatenate([(bx - o[0]) / s, s / np.diff(bx, axis=1), (by - o[1]) / s,
+                               s / np.diff(by, axis=1), c], axis=1)
+
+    def _split(self, xi: Any, P: Any) -> tuple[Any, Any, Any, Any, Any]:
+        """Return ``u``, ``v``, the selected cell's inverse widths and its 16 coefficients (SX)."""
         import casadi as ca
 
         nx, ny = self.nx, self.ny
@@ -203,10 +307,72 @@ class LocalField:
         C = ca.reshape(P[o : o + 16 * nx * ny], nx, 16 * ny)
         ix = _indicators(xi[0], bx, nx)
         iy = _indicators(xi[1], by, ny)
-        u = ca.dot(ix, (xi[0] - bx[0:nx]) * iwx)
-        v = ca.dot(iy, (xi[1] - by[0:ny]) * iwy)
+        sx = ca.dot(ix, iwx)
+        sy = ca.dot(iy, iwy)
+        # the indicators are 0/1: the same numbers as dot(ix, (xi_x - bx) * iwx), bit for bit
+        u = (xi[0] - ca.dot(ix, bx[0:nx])) * sx
+        v = (xi[1] - ca.dot(iy, by[0:ny])) * sy
         row = ca.mtimes(ix.T, C)  # (1, 16 ny): entries j*16 + a*4 + b
         c = ca.mtimes(ca.reshape(row, 16, ny), iy)  # (16, 1): entries a*4 + b
+        return u, v, sx, sy, c
+
+    def derivatives(self, xi: Any, P: Any) -> tuple[Any, Any]:
+        """Return the field's gradient and Hessian at ``xi`` in NLP coordinates, as SX expressions of ``P``.
+
+        Written out as the cell polynomial's derivative polynomials (not by
+        automatic differentiation of :meth:`symbolic`): the same numbers to
+        round-off, and their own derivatives, which IPOPT's Hessian of the
+        Lagrangian needs, take about 45 % fewer SX instructions.
+
+        Parameters
+        ----------
+        xi : casadi.SX, shape (2, 1)
+            Position in NLP coordinates.
+        P : casadi.SX, shape (n_params, 1)
+            Parameters (:meth:`parameters`).
+
+        Returns
+        -------
+        grad : casadi.SX, shape (2, 1)
+            ``dh / dxi``, nT per NLP length unit.
+        hess : casadi.SX, shape (2, 2)
+            ``d2h / dxi2``, nT per NLP length unit squared.
+        """
+        import casadi as ca
+
+        u, v, sx, sy, c = self._split(xi, P)
+
+        def poly(da: int, db: int) -> Any:
+            # sum_ab c_ab d^da/du^da d^db/dv^db (u^a v^b), by Horner in v then u
+            val: Any = 0
+            for a in range(3, da - 1, -1):
+                inner: Any = 0
+                for b in range(3, db - 1, -1):
+                    inner = inner * v + float(math.perm(a, da) * math.perm(b, db)) * c[4 * a + b]
+                val = val * u + inner
+            return val
+
+        grad = ca.vertcat(poly(1, 0) * sx, poly(0, 1) * sy)
+        hxy = poly(1, 1) * sx * sy
+        hess = ca.vertcat(ca.horzcat(poly(2, 0) * sx * sx, hxy), ca.horzcat(hxy, poly(0, 2) * sy * sy))
+        return grad, hess
+
+    def symbolic(self, xi: Any, P: Any) -> Any:
+        """Return the field at ``xi`` as an SX expression of the parameters ``P``.
+
+        Parameters
+        ----------
+        xi : casadi.SX, shape (2, 1)
+            Position in NLP coordinates.
+        P : casadi.SX, shape (n_params, 1)
+            Parameters (:meth:`parameters`).
+
+        Returns
+        -------
+        casadi.SX
+            Scalar field value, nT.
+        """
+        u, v, _, _, c = self._split(xi, P)
         val = 0
         for a in range(3, -1, -1):
             inner = ((c[4 * a + 3] * v + c[4 * a + 2]) * v + c[4 * a + 1]) * v + c[4 * a]

@@ -9,6 +9,7 @@ Examples
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,7 +19,15 @@ import numpy as np
 from magopt import _validate as v
 from magopt.errors import InvalidInputError
 
-__all__ = ["BACKENDS", "DEFAULT_TURNS", "HESSIANS", "INITS", "SUCCESS_STATUSES", "IpoptOptions"]
+__all__ = [
+    "BACKENDS",
+    "DEFAULT_TURNS",
+    "DEFAULT_WINDOW_CELLS",
+    "HESSIANS",
+    "INITS",
+    "SUCCESS_STATUSES",
+    "IpoptOptions",
+]
 
 #: Allowed ``init`` values of :class:`~magopt.guidance.planners.nlp.NLPPlanner`.
 INITS: tuple[str, ...] = ("shift", "dp", "multistart")
@@ -30,6 +39,8 @@ HESSIANS: tuple[str, ...] = ("exact", "limited-memory")
 SUCCESS_STATUSES: tuple[str, ...] = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: The paper's DP yaw-rate set relative to its largest turn (dimensionless), the default discrete turns.
 DEFAULT_TURNS: tuple[float, ...] = (-1.0, -22.0 / 45.0, 0.0, 22.0 / 45.0, 1.0)
+#: Cells per axis of the ``"sx"`` backend's trust-region map windows (``NLPPlanner(window_cells="auto")``).
+DEFAULT_WINDOW_CELLS: int = 3
 
 
 @dataclass(frozen=True)
@@ -69,16 +80,25 @@ class IpoptOptions:
     jit : bool
         Compile the NLP's functions (objective, gradient, constraint Jacobian,
         Hessian of the Lagrangian) to native code with the system C compiler
-        (CasADi's ``jit`` with the ``"shell"`` compiler) instead of evaluating
-        them in CasADi's SX virtual machine. Same functions, same iterations;
-        measured on lab at H = 20 (a warm solve of 6 iterations, best of 10,
-        loaded 2-core machine): 10.8 ms -> 3.7 ms with ``-O1`` and 15.2 ms ->
-        3.8-4.7 ms with ``-O2``, but the compile took 101 s (``-O1``) and 137 s
-        (``-O2``) per solver, and the planner builds two (cold and warm) at
-        construction, so it pays only for long missions at one horizon. Off
-        by default; needs a C compiler on ``PATH``.
+        instead of evaluating them in CasADi's SX virtual machine: CasADi
+        generates their C code, the compiler builds one shared library per
+        NLP into a disk cache (:attr:`jit_cache`, keyed by a hash of the code,
+        the flags and the compiler) and both IPOPT solvers (cold and warm)
+        load it, so the compile happens once per NLP and machine, not per
+        planner or process (:mod:`magopt.guidance.planners.nlp._compiled`).
+        Same functions, same iterations. Measured at H = 20 with the
+        trust-region windows (``benchmarks/nlp.py --jit``, loaded 2-core
+        machine): a compile of 12-27 s (``-O1``; the whole-reach NLP took
+        about 100 s per solver), a later planner loads it from the cache in
+        about 0.4 s, and a warm ``plan()`` is 1.1-1.4x faster (IPOPT's own
+        work and Python are most of what is left). Off by default; needs a
+        C compiler on ``PATH`` (``$CC``, ``gcc`` or ``cc``).
     jit_flags : tuple of str
         Compiler flags with ``jit`` (``-O0`` compiled in 54 s and gained nothing).
+    jit_cache : str or path-like or None
+        Folder of the compiled libraries; ``None``: ``$MAGOPT_CACHE_DIR/nlp``,
+        else ``$XDG_CACHE_HOME/magopt/nlp``, else ``~/.cache/magopt/nlp``.
+        Deleting it is always safe (the next planner compiles again).
 
     Examples
     --------
@@ -99,6 +119,7 @@ class IpoptOptions:
     extra: Mapping[str, str | int | float] = field(default_factory=dict)
     jit: bool = False
     jit_flags: tuple[str, ...] = ("-O1",)
+    jit_cache: str | os.PathLike[str] | None = None
 
     def __post_init__(self) -> None:
         v.choice("hessian", self.hessian, HESSIANS)
@@ -127,12 +148,17 @@ class IpoptOptions:
         if isinstance(flags, str) or not all(isinstance(f, str) and f for f in flags):
             raise InvalidInputError(f"jit_flags must be a tuple of compiler flags (str), got {flags!r}")
         object.__setattr__(self, "jit_flags", tuple(flags))
+        cache = self.jit_cache
+        if cache is not None:
+            if not isinstance(cache, (str, os.PathLike)) or not os.fspath(cache):
+                raise InvalidInputError(f"jit_cache must be a folder path or None, got {cache!r}")
+            object.__setattr__(self, "jit_cache", os.fspath(cache))
 
     def __hash__(self) -> int:
         return hash((self.hessian, self.tol, self.acceptable_tol, self.acceptable_iter, self.max_iter,
                      self.max_wall_time, self.print_level, self.warm_mu_init, self.warm_bound_push,
                      self.linear_solver, tuple(sorted((k, str(val)) for k, val in self.extra.items())),
-                     self.jit, self.jit_flags))
+                     self.jit, self.jit_flags, self.jit_cache))
 
     def casadi_options(self, warm: bool = False) -> dict[str, Any]:
         """Return the ``casadi.nlpsol`` option dictionary.
@@ -146,7 +172,9 @@ class IpoptOptions:
         -------
         dict
             Options for ``casadi.nlpsol(..., "ipopt", nlp, options)``; no
-            banner, no timing printout, no exception on a failed solve.
+            banner, no timing printout, no exception on a failed solve. (With
+            :attr:`jit` the planner compiles the NLP itself and passes the
+            library to ``nlpsol``; the options are the same.)
         """
         o: dict[str, Any] = {
             "print_time": False,
@@ -175,7 +203,4 @@ class IpoptOptions:
             })
         for k, val in self.extra.items():
             o["ipopt." + k] = val
-        if self.jit:
-            jit_options = {"flags": list(self.jit_flags), "verbose": False}
-            o.update({"jit": True, "compiler": "shell", "jit_options": jit_options})
         return o

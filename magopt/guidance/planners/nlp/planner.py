@@ -31,6 +31,7 @@ from magopt.guidance.planners.nlp._transcription import Context, Solve, Transcri
 from magopt.guidance.planners.nlp.options import (
     BACKENDS,
     DEFAULT_TURNS,
+    DEFAULT_WINDOW_CELLS,
     INITS,
     SUCCESS_STATUSES,
     IpoptOptions,
@@ -112,6 +113,25 @@ class NLPPlanner(Planner):
         ``Plan.high_information`` is ``True`` when the standardised metric
         at the next pose is at most this (as in ``DPPlanner``; read by the
         simulator's adaptive magnetometer rate).
+    window_cells : int, None or "auto"
+        Backend ``"sx"``: each stage's map window is this many cells per
+        axis, centred on the stage's position in the solve's start, and its
+        box bounds that position (trust-region windows; >= 1). ``None``: the
+        window covers everything the stage can reach (no window bounds; a
+        larger, slower NLP). ``"auto"`` (default):
+        :data:`~magopt.guidance.planners.nlp.options.DEFAULT_WINDOW_CELLS`
+        for ``"shift"`` and ``"dp"``, ``None`` for ``"multistart"`` (its
+        constant-turn starts lie far from the optimum). See the module notes.
+    window_rounds : int
+        When a solution sits on a window's bound (not a map bound), recentre
+        that stage's window on it and re-solve warm, up to this many times
+        per solve (>= 0). A plan whose solution still leans on a window
+        bound has status ``ACCEPTABLE`` and ``info["window_active"]``.
+    kink_iter : int
+        A warm solve still going after this many iterations (they take 6-8)
+        is taken to cycle at a kink and is pinned then, instead of at
+        IPOPT's ``max_iter`` (>= 1; when no coordinate is near a cell edge the
+        solve goes on to ``max_iter``).
 
     Notes
     -----
@@ -120,7 +140,10 @@ class NLPPlanner(Planner):
     noise-free rollout. ``Plan.info`` holds ``dt``, ``init``, ``backend``,
     ``hessian``, ``source`` (``"nlp"``; ``"dp_seed"`` or ``"guess"`` when the
     start was better than IPOPT's solution or served as fallback; ``"shift"``
-    or ``"dp"`` for the other fallbacks), ``pinned`` (coordinates pinned on cell edges),
+    or ``"dp"`` for the other fallbacks), ``pinned`` (coordinates pinned on
+    cell edges), ``window_rounds`` (re-solves after recentring windows,
+    summed over the call's solves), ``window_active`` (the solution still
+    leans on a window bound),
     ``ipopt_status`` (of the best or last solve), ``iterations`` (summed over
     the solves of the call), ``solves``, ``solver_time`` (s), ``warm``,
     ``failures`` (failed calls in a row), ``nlp_cost`` (the NLP's cost of its
@@ -145,6 +168,9 @@ class NLPPlanner(Planner):
         kink_rounds: int = 4,
         kink_reach: float = 0.1,
         high_info_level: float = -0.5,
+        window_cells: int | str | None = "auto",
+        window_rounds: int = 8,
+        kink_iter: int = 15,
     ) -> None:
         if not isinstance(problem, GuidanceProblem):
             raise InvalidInputError(f"problem must be a GuidanceProblem, got {type(problem).__name__}")
@@ -177,10 +203,20 @@ class NLPPlanner(Planner):
             raise InvalidInputError(f"kink_reach must be in (0, 0.5) cell widths, got {kink_reach!r}")
         self.kink_reach = r
         self.high_info_level = v.finite("high_info_level", high_info_level)
+        if isinstance(window_cells, str) and window_cells == "auto":
+            # multistart's constant-turn starts lie far from the optimum: there the windows' path (rounds
+            # of recentring) ends in worse local optima than IPOPT's long steps over the whole reach
+            self.window_cells: int | None = None if self.init == "multistart" else DEFAULT_WINDOW_CELLS
+        elif window_cells is None:
+            self.window_cells = None
+        else:
+            self.window_cells = v.integer("window_cells", window_cells, 1)
+        self.window_rounds = v.integer("window_rounds", window_rounds, 0)
+        self.kink_iter = v.integer("kink_iter", kink_iter, 1)
         rad = math.radians(self.max_rate_deg)
         drad = None if self.max_rate_change_deg is None else math.radians(self.max_rate_change_deg)
         self._tr = Transcription(
-            problem, self.backend, rad * dt, None if drad is None else drad * dt, self.ipopt
+            problem, self.backend, rad * dt, None if drad is None else drad * dt, self.ipopt, self.window_cells
         )
         self._dp: DPPlanner | None = None
         self._pad_problem: GuidanceProblem | None = None
@@ -236,13 +272,17 @@ class NLPPlanner(Planner):
         Returns
         -------
         dict
-            Keyword arguments of the ``casadi.nlpsol`` function built on :attr:`nlp`.
+            Keyword arguments of the ``casadi.nlpsol`` function built on :attr:`nlp`
+            (with trust-region windows, their windows are centred on the guess's
+            rollout and their boxes are in ``lbx`` / ``ubx``; one such solve does
+            not recentre them).
         """
         x = np.asarray(pose, dtype=float).reshape(3)
         g = self.problem.goal_for(goal)
-        ctx = self._tr.context(x, g, None)
         phi = np.asarray(omega, dtype=float).reshape(self._tr.H) * self.problem.vehicle.dt
-        return {"x0": self._tr.guess(x, phi), "p": ctx.p, "lbx": ctx.lbx, "ubx": ctx.ubx, "lbg": ctx.lbg,
+        w0 = self._tr.guess(x, phi)
+        ctx = self._tr.context(x, g, None, w0)
+        return {"x0": w0, "p": ctx.p, "lbx": ctx.lbx, "ubx": ctx.ubx, "lbg": ctx.lbg,
                 "ubg": ctx.ubg}
 
     # ------------------------------------------------------------------ helpers
@@ -295,16 +335,30 @@ class NLPPlanner(Planner):
         om = np.concatenate([self._last[1:], self._last[-1:]])
         return self._candidate(pose, om, goal, "shift")
 
-    def _solve(
+    def _solve_pinned(
         self, ctx: Context, pose: NDArray[np.float64], w0: NDArray[np.float64],
         lam_x0: NDArray[np.float64] | None, lam_g0: NDArray[np.float64] | None,
-    ) -> tuple[Solve, int, int, float]:
-        """One IPOPT solve; if it cycles at a kink, pin coordinates onto cell edges and solve again."""
+    ) -> tuple[Solve, Context, int, int, float]:
+        """One IPOPT solve; if it cycles at a kink, pin coordinates onto cell edges and solve again.
+
+        A warm solve that is still going after ``kink_iter`` iterations (they
+        take 6-8) is taken to cycle: a coordinate is pinned then, or, when no
+        coordinate is near a cell edge, the solve continues warm from where
+        it stopped with the rest of the iteration limit.
+        """
         tr = self._tr
-        s = tr.solve(ctx, w0, lam_x0, lam_g0)
+        limit = int(self.ipopt.max_iter)
+        early = lam_x0 is not None and self.kink_rounds > 0 and self.kink_iter < limit
+        s = tr.solve(ctx, w0, lam_x0, lam_g0, max_iter=self.kink_iter if early else None)
         iters, wall = s.iterations, s.wall
         c = ctx
         pinned = 0
+        if early and s.status == "Maximum_Iterations_Exceeded" and bool(np.all(np.isfinite(s.w))):
+            if tr.pin_kink(c, pose, s.w, self.kink_reach) is None:
+                rest = tr.solve(c, s.w, s.lam_x, s.lam_g, max_iter=limit - self.kink_iter)
+                iters += rest.iterations
+                wall += rest.wall
+                s = rest
         while (
             s.status == "Maximum_Iterations_Exceeded" and pinned < self.kink_rounds and bool(np.all(np.isfinite(s.w)))
         ):
@@ -316,11 +370,48 @@ class NLPPlanner(Planner):
             s = tr.solve(c, np.clip(s.w, c.lbx, c.ubx))
             iters += s.iterations
             wall += s.wall
-        if pinned and s.success:
-            # the pins are not bounds of the next problem: forget their multipliers
-            lam_x = np.where((c.lbx == c.ubx) & (ctx.lbx != ctx.ubx), 0.0, s.lam_x)
-            s = dataclasses.replace(s, lam_x=lam_x)
-        return s, pinned, iters, wall
+        return s, c, pinned, iters, wall
+
+    def _solve(
+        self, ctx: Context, pose: NDArray[np.float64], w0: NDArray[np.float64],
+        lam_x0: NDArray[np.float64] | None, lam_g0: NDArray[np.float64] | None,
+    ) -> tuple[Solve, int, int, float, int, bool]:
+        """Solve, pinning kinks, and recentre trust-region windows whose bounds are active (warm re-solves).
+
+        Returns the solve, the pinned coordinates, the iterations and IPOPT
+        wall time summed over the solves, the window rounds (re-solves after a
+        recentring) and whether a window bound is still active at the end.
+        """
+        tr = self._tr
+        s, c, pinned, iters, wall = self._solve_pinned(ctx, pose, w0, lam_x0, lam_g0)
+        rounds = 0
+        active = tr.window_active(c, s.w) if s.success else np.zeros((tr.H, 2), dtype=bool)
+        while s.success and bool(np.any(active)) and rounds < self.window_rounds:
+            # the solution leans on a window's edge, not on the map's bound: the window moves there, and
+            # IPOPT continues warm from the solution (feasible for the new bounds) with the stale bounds'
+            # multipliers dropped
+            c_new, changed = tr.recentre(c, pose, s.w, active)
+            lam_x = s.lam_x.copy()
+            lam_x[changed] = 0.0
+            s_new, c_new, p_new, n_it, n_wall = self._solve_pinned(c_new, pose, s.w, lam_x, s.lam_g)
+            rounds += 1
+            iters += n_it
+            wall += n_wall
+            if not s_new.success:
+                break  # keep the last solve that succeeded (a feasible point of the unwindowed problem)
+            s, c, pinned = s_new, c_new, pinned + p_new
+            active = tr.window_active(c, s.w)
+        still = bool(s.success and np.any(active))
+        if s.success:
+            # neither pins nor window bounds are bounds of the next problem: forget their multipliers
+            stale = (c.lbx == c.ubx) & (ctx.lbx != ctx.ubx)
+            if still:
+                H = tr.H
+                stale[H::3][active[:, 0]] = True
+                stale[H + 1 :: 3][active[:, 1]] = True
+            if np.any(stale):
+                s = dataclasses.replace(s, lam_x=np.where(stale, 0.0, s.lam_x))
+        return s, pinned, iters, wall, rounds, still
 
     def _starts(
         self, pose: NDArray[np.float64], goal: NDArray[np.float64]
@@ -404,7 +495,7 @@ class NLPPlanner(Planner):
             raise InvalidInputError(f"belief must be a Belief or a finite pose [x, y, theta], got {belief!r}")
         tr = self._tr
         phi_prev = None if self._last is None else float(self._last[0] * veh.dt)
-        ctx = tr.context(pose, g, phi_prev)
+        ctx = None if tr.windowed else tr.context(pose, g, phi_prev)
 
         starts, seed, dp_plan, backup = self._starts(pose, g)
         warm = starts[0][1] is not None
@@ -414,21 +505,30 @@ class NLPPlanner(Planner):
         iters = 0
         solver_time = 0.0
         best_pinned = 0
+        best_active = False
         n_solves = 0
+        n_rounds = 0
         pending = list(starts)
         while pending:
             phi0, lam_x0, lam_g0 = pending.pop(0)
-            s, pinned, n_it, wall = self._solve(ctx, pose, tr.guess(pose, phi0), lam_x0, lam_g0)
+            w0 = tr.guess(pose, phi0)
+            c0 = ctx if ctx is not None else tr.context(pose, g, phi_prev, w0)  # windows around this start
+            s, pinned, n_it, wall, rounds, still = self._solve(c0, pose, w0, lam_x0, lam_g0)
             n_solves += 1
+            n_rounds += rounds
             last = s
             iters += n_it
             solver_time += wall
             if s.success:
                 cand = self._candidate(pose, s.phi / veh.dt, g, "nlp")
                 if cand.feasible and (best is None or cand.cost < best.cost):
-                    best, best_solve, best_pinned = cand, s, pinned
-            if not pending and backup is not None and (best is None or best.cost > backup.cost):
-                # the warm start ended worse than a cheap guess: solve cold from that guess too
+                    best, best_solve, best_pinned, best_active = cand, s, pinned, still
+            if not pending and backup is not None and (
+                best is None or best.cost > backup.cost + 1e-9 * (1.0 + abs(backup.cost))
+            ):
+                # the warm start ended worse than a cheap guess: solve cold from that guess too (not on a
+                # round-off tie: a warm solve that ends on the guess, e.g. a straight run through a
+                # symmetric field, ends there again from it)
                 pending.append((backup.omega * veh.dt, None, None))
                 backup = None
         report = best_solve if best_solve is not None else last
@@ -438,7 +538,7 @@ class NLPPlanner(Planner):
         if best is not None and best_solve is not None:
             self._failures = 0
             self._warm = best_solve
-            optimal = best_solve.status == SUCCESS_STATUSES[0] and best_pinned == 0
+            optimal = best_solve.status == SUCCESS_STATUSES[0] and best_pinned == 0 and not best_active
             status = PlanStatus.OPTIMAL if optimal else PlanStatus.ACCEPTABLE
             if seed is not None and seed.feasible and seed.cost < best.cost and self._admissible(seed.omega):
                 best = seed  # IPOPT found a worse local optimum than its own start: keep the start
@@ -473,6 +573,8 @@ class NLPPlanner(Planner):
                 "solver_time": solver_time,
                 "warm": warm,
                 "pinned": best_pinned,
+                "window_rounds": n_rounds,
+                "window_active": best_active,
                 "failures": self._failures,
                 "nlp_cost": nlp_cost,
                 "seed_cost": math.nan if seed is None else seed.cost,
