@@ -31,7 +31,7 @@ SEARCHES: tuple[str, ...] = ("auto", "full", "pruned")
 BELIEF_MODES: tuple[str, ...] = ("mean", "expected")
 
 #: ``search="auto"``: leaves up to which the exhaustive search is used. Measured (``plan()`` of both on 24
-#: random states of the five built-in maps, a rough masked map and a real survey window, four W_obs, four
+#: random states of the three built-in maps, a rough masked map and a real survey window, four W_obs, four
 #: Grammian metrics, 3/5/7 yaw rates): planning from the mean with a Grammian metric, branch and bound is
 #: as fast at 5^4 leaves (0.8-1.1x) and faster beyond (0.1-0.8x at 5^5); with ``"fisher"`` or
 #: ``belief_mode="expected"`` its bound costs more than it saves up to 5^5 (1.1-1.4x) and pays from 5^6.
