@@ -449,7 +449,7 @@ def move_weigh_kernel(  # pragma: no cover - compiled
     possible = 0
     for k in range(p.shape[0]):
         prior = lw_in[k]
-        if move:
+        if move:  # predict_kernel's step, written out again: as a shared inline helper the loop ran 2x slower
             x, y, t = _move(p, trig_in[k, 0], trig_in[k, 1], noise, k, std_xy, std_th, om_dt, v_dt)
             c = np.cos(t)
             s = np.sin(t)
