@@ -2,14 +2,16 @@
 
 * **Compiled reference** (:func:`ref_search`): a plain numba iterative depth-first search over
   the same tree (same yaw rates, same horizon, the problem's own cost: the cost-to-go goal
-  term with its stage weights and the default ``"neg_logdet"`` metric, squashed), reading the
-  map's exact bicubic cell table with its own cell lookup. Written for speed, not features: one
-  track, one metric, no pruning, no masks. It is the floor a DP step can hope for.
+  term with its stage weights and arrival weights, and the default ``"neg_logdet"`` metric,
+  squashed), reading the map's exact bicubic cell table with its own cell lookup. Written for
+  speed, not features: one track, one metric, no pruning, no masks. It is the floor a DP step
+  can hope for.
 * **Naive reference** (:func:`naive_plan`): the paper's recursion written the straightforward
   way, a recursive pure-Python function calling scipy's ``RectBivariateSpline`` (the map's own
   fitted spline) once per derivative per node.
 
-Both are checked to find the optimum of ``DPPlanner(search="full")`` (cost and sequence).
+Both are checked to find the optimum of ``DPPlanner(search="full")`` (cost and sequence; the
+compiled one also from starts a few steps outside the goal disk, where the arrival weights matter).
 ``DPPlanner.plan`` is timed with a point belief (a pose), *including* its Python overhead,
 interleaved with the compiled reference on the same starts in the same process: the
 exhaustive search (``search="full"``, the same work as the reference) and the planner as a
@@ -45,9 +47,10 @@ ACTIONS = (-45.0, -22.0, 0.0, 22.0, 45.0)
 def naive_plan(prob: mo.GuidanceProblem, spline, start, actions):
     """Recursive pure-Python DP calling scipy's spline per derivative and point (the naive reference).
 
-    The problem's own cost for the default metric: ``sum_j gw[j] (D_j - D_{j-1}) / l +
-    iw[j] tanh((-log(det O_G + eps) - center) / scale)`` with ``gw, iw`` the problem's stage
-    weights (cost-to-go goal term), positions outside the inner bounds or the map infeasible.
+    The problem's own cost for the default metric: ``sum_j gw[j] ((D_j - D_{j-1}) / l - (1 - a_j)) +
+    iw[j] a_j tanh((-log(det O_G + eps) - center) / scale)`` with ``gw, iw`` the problem's stage
+    weights (cost-to-go goal term) and ``a_j = clip((D_j - r) / l, 0, 1)`` the arrival weights
+    (``a = 1`` without ``problem.arrival``), positions outside the inner bounds or the map infeasible.
     """
     if prob.metric != "neg_logdet" or not prob.normalize or not prob.squashed:
         raise SystemExit("the naive reference implements the default normalised neg_logdet cost only")
@@ -61,6 +64,7 @@ def naive_plan(prob: mo.GuidanceProblem, spline, start, actions):
     gw, iw = prob.stage_weights()
     m = prob.map
     masked = m.cell_lookup.masked
+    radius = float(prob.goal_radius) if prob.arrival else -math.inf
 
     def dist(x, y):
         return math.sqrt((x - g[0]) ** 2 + (y - g[1]) ** 2 + tiny)
@@ -79,7 +83,8 @@ def naive_plan(prob: mo.GuidanceProblem, spline, start, actions):
         d = hy * hy + r1 * r1
         metric = -math.log(a * d - b * b + eps)
         info = math.tanh((metric - nz.info_center) / nz.info_scale)
-        return gw[j] * (dist(x, y) - dist(x0, y0)) / ell + iw[j] * info
+        a_j = min(max((dist(x, y) - radius) / ell, 0.0), 1.0)
+        return gw[j] * ((dist(x, y) - dist(x0, y0)) / ell - (1.0 - a_j)) + iw[j] * a_j * info
 
     def rec(x, y, th, depth):
         if depth == prob.horizon:
@@ -113,8 +118,11 @@ def _ref_cell(b, lut, inv_w, p):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True)
 def ref_search(bx, by, xlut, ylut, inv_w, coef, x0, y0, th0, goal, acts, speed, dt, horizon,
-               gw, iw, ell, tiny, eps, center, scale, fb, out):  # pragma: no cover - compiled
+               gw, iw, ell, tiny, eps, center, scale, fb, radius, out):  # pragma: no cover - compiled
     """Plain iterative depth-first search of the H-step tree; returns the best cost, ``out`` the best sequence.
+
+    ``radius``: the goal radius (m) of the problem's arrival weights ``a = clip((d - r) / l, 0, 1)``
+    (``-inf`` without arrival: ``a = 1``); a stage's cost is ``gw (G - (1 - a)) + iw a I``.
 
     The children of a node share their position (the unicycle moves along the current
     heading), so the map is read once per node; headings are carried as (cos, sin) and
@@ -137,6 +145,7 @@ def ref_search(bx, by, xlut, ylut, inv_w, coef, x0, y0, th0, goal, acts, speed, 
     ch = np.zeros(H + 1, dtype=np.int64)
     path = np.zeros(H, dtype=np.int64)
     dv = np.empty((H, 5))
+    aw = np.empty(H)
     xs[0] = x0
     ys[0] = y0
     cth[0] = math.cos(th0)
@@ -158,6 +167,7 @@ def ref_search(bx, by, xlut, ylut, inv_w, coef, x0, y0, th0, goal, acts, speed, 
             xs[k + 1] = nx
             ys[k + 1] = ny
             ds[k + 1] = math.sqrt((nx - goal[0]) ** 2 + (ny - goal[1]) ** 2 + tiny)
+            aw[k] = min(max((ds[k + 1] - radius) / ell, 0.0), 1.0)
             i = _ref_cell(bx, xlut, inv_w[0], nx)
             j = _ref_cell(by, ylut, inv_w[1], ny)
             ihx = 1.0 / (bx[i + 1] - bx[i])
@@ -183,7 +193,8 @@ def ref_search(bx, by, xlut, ylut, inv_w, coef, x0, y0, th0, goal, acts, speed, 
             ch[k] = 0
         hx = dv[k, 0]
         hy = dv[k, 1]
-        g0 = cum[k] + gw[k] * (ds[k + 1] - ds[k]) / ell
+        g0 = cum[k] + gw[k] * ((ds[k + 1] - ds[k]) / ell - (1.0 - aw[k]))
+        wk = iw[k] * aw[k]
         if k + 1 == H:
             # leaves: no push
             for a in range(na):
@@ -194,7 +205,7 @@ def ref_search(bx, by, xlut, ylut, inv_w, coef, x0, y0, th0, goal, acts, speed, 
                 ga = hx * hx + r0 * r0
                 gb = hx * hy + r0 * r1
                 gd = hy * hy + r1 * r1
-                cost = g0 + iw[k] * math.tanh((-math.log(ga * gd - gb * gb + eps) - center) / scale)
+                cost = g0 + wk * math.tanh((-math.log(ga * gd - gb * gb + eps) - center) / scale)
                 if cost < best:
                     best = cost
                     for q in range(k):
@@ -215,7 +226,7 @@ def ref_search(bx, by, xlut, ylut, inv_w, coef, x0, y0, th0, goal, acts, speed, 
         gb = hx * hy + r0 * r1
         gd = hy * hy + r1 * r1
         path[k] = a
-        cum[k + 1] = g0 + iw[k] * math.tanh((-math.log(ga * gd - gb * gb + eps) - center) / scale)
+        cum[k + 1] = g0 + wk * math.tanh((-math.log(ga * gd - gb * gb + eps) - center) / scale)
         cth[k + 1] = c
         sth[k + 1] = s
         k += 1
@@ -239,7 +250,8 @@ class CompiledReference:
         self.post = (np.asarray(prob.goal_xy, dtype=float), self.acts, float(prob.vehicle.speed),
                      float(prob.vehicle.dt), int(prob.horizon), gw, iw, float(nz.step_length),
                      (1e-6 * float(nz.step_length)) ** 2, float(nz.eps), float(nz.info_center),
-                     float(nz.info_scale), np.array([fx0, fx1, fy0, fy1]), self.out)
+                     float(nz.info_scale), np.array([fx0, fx1, fy0, fy1]),
+                     float(prob.goal_radius) if prob.arrival else -math.inf, self.out)
 
     def __call__(self, pose):
         return ref_search(*self.pre, float(pose[0]), float(pose[1]), float(pose[2]), *self.post)
@@ -287,16 +299,22 @@ def main() -> None:
     (x0, x1), (y0, y1) = base.inner_bounds
     starts = np.c_[rng.uniform(x0 + 0.5, x1 - 0.5, 16), rng.uniform(y0 + 0.5, y1 - 0.5, 16),
                    rng.uniform(-np.pi, np.pi, 16)]
+    # starts 1-4 steps outside the goal disk, heading for it: the arrival weights matter (checks only)
+    ell, rad = base.vehicle.step_length, float(base.goal_radius)  # type: ignore[arg-type]
+    bear = rng.uniform(-np.pi, np.pi, 8)
+    dnear = rad + rng.uniform(1.0, 4.0, 8) * ell
+    near = np.c_[base.goal_xy[0] + dnear * np.cos(bear), base.goal_xy[1] + dnear * np.sin(bear), bear + np.pi]
+    near = near[base.inside(near[:, :2])]
     print(f"load average before: {os.getloadavg()}")
 
     # H = 5, 5 actions: plan() vs the compiled reference, interleaved
     ref5 = CompiledReference(base)
     dp5 = DPPlanner(base, actions_deg=ACTIONS, search="full")
-    check_same(dp5, ref5, starts)
+    check_same(dp5, ref5, np.vstack([starts, near]))
     reps5 = 400 if args.quick else 2000
     t_dp5, t_ref5 = interleaved(dp5, ref5, starts, reps5)
     auto5 = DPPlanner(base, actions_deg=ACTIONS)  # the default search
-    check_same(auto5, ref5, starts)
+    check_same(auto5, ref5, np.vstack([starts, near]))
     t_auto5, t_ref5b = interleaved(auto5, ref5, starts, reps5)
 
     # scale table, 5 actions

@@ -253,3 +253,124 @@ def test_steering_helpers(base: mo.GuidanceProblem) -> None:
     assert k == int(np.argmin(d))
     omega, turned = steering.pursuit(base, pose, 5, base.goal_xy, np.radians(45.0))
     assert omega.shape == (5,) and np.all(np.abs(omega) <= np.radians(45.0) + 1e-12) and not turned
+
+
+# ---------------------------------------------------------------- the mission ends at the goal (arrival)
+def _near_goal(prob: mo.GuidanceProblem, n: int, seed: int, steps: tuple[float, float] = (2.0, 6.0)) -> np.ndarray:
+    """``n`` poses ``steps`` step lengths outside the goal disk, random bearings, headings within 70 deg of the goal."""
+    rng = np.random.default_rng(seed)
+    ell, r = prob.vehicle.step_length, float(prob.goal_radius)
+    d = r + rng.uniform(*steps, n) * ell
+    b = rng.uniform(-np.pi, np.pi, n)
+    g = prob.goal_xy
+    return np.c_[g[0] + d * np.cos(b), g[1] + d * np.sin(b), b + np.pi + rng.uniform(-1.2, 1.2, n)]
+
+
+def _arrival_matters(prob: mo.GuidanceProblem, s: np.ndarray) -> bool:
+    """Some sequence from ``s`` has a stage with ``a < 1`` (the goal disk is within the horizon's reach)."""
+    from magopt.guidance.numpy_cost import travelling
+
+    seqs = np.array(list(itertools.product(np.deg2rad(ACT_DEG), repeat=prob.horizon)))
+    return bool(np.min(travelling(prob, prob.vehicle.rollout(s, seqs))) < 1.0)
+
+
+@pytest.mark.parametrize("metric", ["neg_logdet", "inv_det", "trace_inv", "min_eig", "fisher"])
+@pytest.mark.parametrize("search", ["full", "pruned"])
+@pytest.mark.parametrize("stages", ["all", "paper"])
+def test_dp_equals_brute_force_near_the_goal(base: mo.GuidanceProblem, metric: str, search: str, stages: str) -> None:
+    # starts 1-4.5 steps outside the disk with H = 4: stages inside it (a = 0) and at its rim (0 < a < 1)
+    prob = base.with_(metric=metric, stages=stages)
+    assert prob.arrival
+    dp = DPPlanner(prob, search=search)
+    starts = _near_goal(prob, 6, 21, steps=(1.0, 4.5))
+    assert sum(_arrival_matters(prob, s) for s in starts) >= 5
+    for s in starts:
+        om, best, srt = _brute(prob, s[None], np.ones(1))
+        plan = dp.plan(s)
+        assert plan.cost == pytest.approx(best, rel=1e-10, abs=1e-10)
+        if srt[1] - srt[0] > 1e-9 * (1 + abs(best)):  # unique optimum
+            np.testing.assert_allclose(plan.omega, om)
+        _, terms = prob.path_cost(plan.states[None])
+        assert plan.terms["goal"] == pytest.approx(float(terms["goal"][0]), rel=1e-10, abs=1e-10)
+        assert plan.terms["obs"] == pytest.approx(float(terms["obs"][0]), rel=1e-10, abs=1e-10)
+
+
+@pytest.mark.parametrize("goal", [(2.0, 1.5), (-2.0, 1.6)])
+@pytest.mark.parametrize("w_obs", [0.0, 1.5, 4.0])
+@pytest.mark.parametrize("metric", ["neg_logdet", "inv_det", "trace_inv", "min_eig", "fisher"])
+def test_pruned_equals_full_near_the_goal(
+    base: mo.GuidanceProblem, w_obs: float, metric: str, goal: tuple[float, float]
+) -> None:
+    # H = 6 from 2-6 steps out: the per-stage bounds of the branch and bound see a < 1 ahead. At the
+    # flat corner (-2, 1.6) the information bounds are positive, so they must shrink with a_lo too
+    prob = base.with_(horizon=6, w_obs=w_obs, metric=metric, goal=goal)
+    full = DPPlanner(prob, search="full")
+    pruned = DPPlanner(prob, search="pruned")
+    for s in _near_goal(prob, 8, 4):
+        a, b = full.plan(s), pruned.plan(s)
+        assert b.cost == pytest.approx(a.cost, rel=1e-10, abs=1e-10)
+        assert b.info["leaves"] <= a.info["leaves"]
+        c, _ = prob.path_cost(b.states[None])
+        assert b.cost == pytest.approx(float(c[0]), rel=1e-10, abs=1e-10)
+
+
+@pytest.mark.parametrize("metric", ["neg_logdet", "inv_det", "trace_inv", "min_eig", "fisher"])
+def test_expected_mode_near_the_goal_equals_brute_force(base: mo.GuidanceProblem, metric: str) -> None:
+    # every track has its own a; the samples straddle the rim of the disk
+    prob = base.with_(metric=metric)
+    rng = np.random.default_rng(8)
+    mean = _near_goal(prob, 1, 9, steps=(1.5, 2.5))[0]
+    parts = mean + rng.standard_normal((300, 3)) * [0.05, 0.05, 0.1]
+    bel = mo.ParticleBelief(parts, log_weights=rng.normal(size=300))
+    idx = np.random.default_rng(11).choice(bel.n, size=6, replace=True, p=bel.weights)
+    starts = np.vstack([bel.mean[None], parts[idx]])
+    w = np.r_[0.0, np.full(6, 1 / 6)]
+    _, best, _ = _brute(prob, starts, w)
+    for search in ("full", "pruned"):
+        plan = DPPlanner(prob, belief_mode="expected", samples=6, rng=11, search=search).plan(bel)
+        assert plan.cost == pytest.approx(best, rel=1e-10, abs=1e-10), search
+
+
+@pytest.mark.parametrize("metric", ["neg_logdet", "inv_det", "trace_inv", "min_eig", "fisher"])
+@pytest.mark.parametrize("search", ["full", "pruned"])
+def test_masked_map_near_the_goal_equals_brute_force(base: mo.GuidanceProblem, metric: str, search: str) -> None:
+    # the general kernel (masked cells) with a masked block across the goal disk: some sequences
+    # through the disk run into it
+    m0 = base.map
+    valid = np.ones((m0.y.size, m0.x.size), dtype=bool)
+    valid[np.ix_((m0.y > 1.0) & (m0.y < 2.0), m0.x > 2.15)] = False
+    prob = base.with_(map=mo.MagneticMap(m0.x, m0.y, m0.values, mask=valid), metric=metric)
+    dp = DPPlanner(prob, search=search)
+    assert dp._fast_args(prob) is None
+    cut = 0
+    for s in _near_goal(prob, 8, 13, steps=(1.0, 4.0)):
+        if not prob.map.contains(s[None, :2])[0]:
+            continue
+        om, best, srt = _brute(prob, s[None], np.ones(1))
+        plan = dp.plan(s)
+        if not np.isfinite(best):
+            assert plan.status is PlanStatus.INFEASIBLE
+            continue
+        cut += bool(np.isinf(srt[-1]))
+        assert plan.cost == pytest.approx(best, rel=1e-10, abs=1e-10)
+        if srt[1] - srt[0] > 1e-9 * (1 + abs(best)):
+            np.testing.assert_allclose(plan.omega, om)
+        assert np.all(prob.map.contains(plan.states[1:, :2]))
+    assert cut >= 2
+
+
+@pytest.mark.parametrize("goal", [(2.0, 1.5), (0.8, 0.2), (0.3, 0.6)])
+def test_plan_enters_the_goal_disk_when_it_can(base: mo.GuidanceProblem, goal: tuple[float, float]) -> None:
+    # W_obs = 1.5 near the anomaly (0.3, -0.4): from 3 steps out the plan reaches the disk within the
+    # horizon, and its goal term carries the arrived stages' full steps of progress
+    prob = base.with_(goal=goal, horizon=6)
+    dp = DPPlanner(prob)
+    ell, r = prob.vehicle.step_length, float(prob.goal_radius)
+    for b in np.linspace(-np.pi, np.pi, 6, endpoint=False):
+        s = np.array([goal[0] + (r + 3 * ell) * np.cos(b), goal[1] + (r + 3 * ell) * np.sin(b), b + np.pi + 0.5])
+        plan = dp.plan(s)
+        d = np.hypot(*(plan.states[:, :2] - np.asarray(goal)).T)
+        assert np.any(d <= r), (goal, b)
+        gw, _ = prob.stage_weights()
+        progress = float(np.diff(np.sqrt(d**2 + (1e-6 * ell) ** 2)) @ gw) / ell
+        assert plan.terms["goal"] < progress - gw[0]  # at least one stage inside: - gw (1 - a) <= - gw

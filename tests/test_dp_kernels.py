@@ -56,10 +56,46 @@ def test_fast_search_equals_the_general_kernel(
     dp = DPPlanner(prob, search=search)
     rng = np.random.default_rng(11)
     (x0, x1), (y0, y1) = prob.inner_bounds
-    for _ in range(6):
-        s = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1), rng.uniform(-np.pi, np.pi)])
+    starts = [np.array([rng.uniform(x0, x1), rng.uniform(y0, y1), rng.uniform(-np.pi, np.pi)]) for _ in range(6)]
+    _check_fast_equals_generic(dp, starts, search)
+
+
+def _near_goal(prob: mo.GuidanceProblem, n: int, seed: int) -> list[np.ndarray]:
+    """``n`` poses 1-5 step lengths outside the goal disk, headings within 70 deg of the goal."""
+    rng = np.random.default_rng(seed)
+    ell, r = prob.vehicle.step_length, float(prob.goal_radius)
+    g = prob.goal_xy
+    out = []
+    for _ in range(n):
+        d = r + rng.uniform(1.0, 5.0) * ell
+        b = rng.uniform(-np.pi, np.pi)
+        out.append(np.array([g[0] + d * np.cos(b), g[1] + d * np.sin(b), b + np.pi + rng.uniform(-1.2, 1.2)]))
+    return out
+
+
+@pytest.mark.parametrize("metric", [*GRAMMIAN, "goal_only"])
+@pytest.mark.parametrize("search", ["full", "full-depth-first", "pruned"])
+@pytest.mark.parametrize("goal", [(2.0, 1.5), (-2.0, 1.6)])
+def test_fast_search_equals_the_general_kernel_near_the_goal(
+    metric: str, search: str, goal: tuple[float, float], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the arrival weights a (stages inside the goal disk: a = 0, on its rim 0 < a < 1) in every variant
+    prob = default_problem(horizon=5).with_(goal=goal)
+    prob = prob.with_(w_obs=0.0) if metric == "goal_only" else prob.with_(metric=metric)
+    assert prob.arrival
+    if search == "full-depth-first":
+        monkeypatch.setattr(levels, "LEVEL_NODES", 0)
+        search = "full"
+    dp = DPPlanner(prob, search=search)
+    _check_fast_equals_generic(dp, _near_goal(prob, 6, 17), search)
+
+
+def _check_fast_equals_generic(dp: DPPlanner, starts: list[np.ndarray], search: str) -> None:
+    """The specialised search of ``dp`` finds the general kernel's optimum and the numpy face's cost and terms."""
+    prob = dp.problem
+    for s in starts:
         plan = dp.plan(s)
-        fn = dp._fast[0][0]
+        fn = dp._fast[0 if prob.w_obs > 0 else 1][0]  # w_obs = 0 plans with the pure-goal twin
         assert fn in (levels.LEVELS if search == "full" and levels.LEVEL_NODES else fast.FULL + fast.PRUNED)
         om, best, nodes, leaves = _generic(dp, s)
         if not np.isfinite(best):
@@ -75,6 +111,7 @@ def test_fast_search_equals_the_general_kernel(
         c, terms = prob.path_cost(plan.states[None])
         assert plan.cost == pytest.approx(float(c[0]), rel=1e-10, abs=1e-10)
         assert plan.terms["obs"] == pytest.approx(float(terms["obs"][0]), rel=1e-10, abs=1e-10)
+        assert plan.terms["goal"] == pytest.approx(float(terms["goal"][0]), rel=1e-10, abs=1e-10)
         level = float(prob.information_level(plan.states[1:2])[0])
         assert plan.info["information_level"] == pytest.approx(level, rel=1e-9, abs=1e-12)
 

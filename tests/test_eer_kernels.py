@@ -22,8 +22,8 @@ from magopt.guidance.planners.eer._grid import (
     kernel_symmetric,
     occupied_box,
 )
-from magopt.guidance.planners.eer._kernels import paths_feasible
 from magopt.guidance.planners.eer._model import EER_SCALE_FLOOR, info_statistics, lattice_squares
+from magopt.guidance.planners.eer._paths import paths_feasible
 from magopt.guidance.planners.eer.search import search
 
 

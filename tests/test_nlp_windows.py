@@ -219,7 +219,9 @@ def test_warm_solves_that_cycle_are_pinned_early() -> None:
             c_late += b.cost
         pose = prob.vehicle.step(pose, b.first)[0]
     assert it_early < it_late
-    assert c_early <= c_late + 1e-6 * (1.0 + abs(c_late))
+    # not worse beyond the solver's convergence (measured: 4e-6 relative over the 11 warm plans since the
+    # arrival weights' fmin/fmax joined the objective, within 1e-6 before)
+    assert c_early <= c_late + 1e-5 * (1.0 + abs(c_late))
 
 
 # ----------------------------------------------------------------------------- compiled NLP, disk cache

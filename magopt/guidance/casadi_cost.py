@@ -82,7 +82,10 @@ def stage_terms(
 
 
 def stage_cost(problem: GuidanceProblem, pose_prev: Any, pose: Any, goal: Any = None, j: int = 1) -> casadi.MX:
-    """Return the weighted cost ``goal_w[j] G + info_w[j] I`` of stage ``j`` (CasADi).
+    """Return the weighted cost ``goal_w[j] (G - (1 - a)) + info_w[j] a I`` of stage ``j`` (CasADi).
+
+    ``a`` is the stage's "still travelling" weight (1 unless :attr:`GuidanceProblem.arrival`,
+    see :mod:`magopt.guidance.numpy_cost`).
 
     Parameters
     ----------
@@ -104,9 +107,21 @@ def stage_cost(problem: GuidanceProblem, pose_prev: Any, pose: Any, goal: Any = 
     """
     gt, it = stage_terms(problem, pose_prev, pose, goal)
     gw, iw = problem.stage_weights(max(int(j), int(problem.horizon)))
+    a = _travelling(problem, pose, _goal(problem, goal))
+    if a is not None:
+        gt = gt - (1.0 - a)
+        it = a * it
     if problem.w_obs == 0:
         return float(gw[j - 1]) * gt
     return float(gw[j - 1]) * gt + float(iw[j - 1]) * it
+
+
+def _travelling(problem: GuidanceProblem, pose: Any, g: Any) -> Any:
+    """Return the "still travelling" weight of a stage ending at ``pose`` (CasADi); ``None`` without arrival."""
+    if not problem.arrival:
+        return None
+    ell = problem.normalization.step_length
+    return norm.casadi_arrival_weight(norm.casadi_distance(pose, g, ell), float(problem.goal_radius), ell)  # type: ignore[arg-type]
 
 
 def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None) -> tuple[Any, dict[str, Any]]:
@@ -142,23 +157,33 @@ def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None) -> tuple[
     if problem.stage_additive:
         for j in range(1, n1):
             gt, it = stage_terms(problem, states[:, j - 1], states[:, j], g)
+            a = _travelling(problem, states[:, j], g)
+            if a is not None:
+                gt = gt - (1.0 - a)
+                it = a * it
             goal_t = goal_t + float(gw[j - 1]) * gt
             obs_t = obs_t + float(iw[j - 1]) * it
     else:
         p = 1.0 / nz.prior_std**2
         F = ca.DM.eye(2) * p
+        fac: Any = 0.0 if problem.normalize else problem.w_obs
         for j in range(1, n1):
             if problem.normalize:
                 ell = nz.step_length
-                goal_t = goal_t + float(gw[j - 1]) * norm.progress(
+                gt = norm.progress(
                     norm.casadi_distance(states[:, j - 1], g, ell), norm.casadi_distance(states[:, j], g, ell), ell
                 )
+                a = _travelling(problem, states[:, j], g)
+                if a is not None:
+                    gt = gt - (1.0 - a)
+                fac = fac + float(iw[j - 1]) * (1.0 if a is None else a)
+                goal_t = goal_t + float(gw[j - 1]) * gt
             else:
                 goal_t = goal_t + float(gw[j - 1]) * ((states[0, j] - g[0]) ** 2 + (states[1, j] - g[1]) ** 2)
             F = F + problem.casadi_information()(states[0:2, j])
         val = metrics.trace_inverse(F[0, 0], 0.5 * (F[0, 1] + F[1, 0]), F[1, 1])
         z = (val - nz.info_center) / nz.info_scale
-        obs_t = (float(np.sum(iw)) if problem.normalize else problem.w_obs) * norm.casadi_squash(z, problem.squashed)
+        obs_t = fac * norm.casadi_squash(z, problem.squashed)
     if problem.w_obs == 0:
         obs_t = ca.MX(0)
     return goal_t + obs_t, {"goal": goal_t, "obs": obs_t}

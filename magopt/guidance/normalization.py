@@ -45,6 +45,8 @@ from magopt.maps.grid import MagneticMap
 
 __all__ = [
     "CostNormalization",
+    "arrival_weight",
+    "casadi_arrival_weight",
     "casadi_distance",
     "casadi_squash",
     "clamped_derivatives",
@@ -248,6 +250,59 @@ def casadi_distance(p: Any, goal: Any, step_length: float) -> Any:
     import casadi as ca
 
     return ca.sqrt((p[0] - goal[0]) ** 2 + (p[1] - goal[1]) ** 2 + distance_smoothing(step_length))
+
+
+def arrival_weight(d: NDArray[np.float64], radius: float, step_length: float) -> NDArray[np.float64]:
+    """Return the "still travelling" weight of a stage from its distance to the goal.
+
+    ``a = clip((d - radius) / l, 0, 1)``: 1 at least one step length outside the
+    goal disk, 0 inside it, linear in between. With ``goal_term="cost_to_go"``
+    a stage inside the disk is past the end of the mission: its information
+    term is weighted by ``a`` and it counts as a full step of progress
+    (:mod:`magopt.guidance.numpy_cost`).
+
+    Parameters
+    ----------
+    d : ndarray
+        Distances to the goal (:func:`distance`), metres.
+    radius : float
+        Goal radius, metres.
+    step_length : float
+        ``l``, metres.
+
+    Returns
+    -------
+    ndarray
+        Same shape as ``d``, in ``[0, 1]``.
+
+    Examples
+    --------
+    >>> arrival_weight(np.array([0.1, 0.3, 0.5]), 0.25, 0.1).round(6).tolist()
+    [0.0, 0.5, 1.0]
+    """
+    return np.clip((d - float(radius)) / float(step_length), 0.0, 1.0)
+
+
+def casadi_arrival_weight(d: Any, radius: float, step_length: float) -> Any:
+    """CasADi face of :func:`arrival_weight` (``fmin``/``fmax``, piecewise linear).
+
+    Parameters
+    ----------
+    d : casadi expression
+        Distance to the goal, metres.
+    radius : float
+        Goal radius, metres.
+    step_length : float
+        ``l``, metres.
+
+    Returns
+    -------
+    casadi expression
+        In ``[0, 1]``.
+    """
+    import casadi as ca
+
+    return ca.fmin(ca.fmax((d - float(radius)) / float(step_length), 0.0), 1.0)
 
 
 def progress(d_prev: Any, d_next: Any, step_length: float) -> Any:

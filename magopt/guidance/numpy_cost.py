@@ -28,8 +28,9 @@ weights mean the same on any map, speed and noise level:
   headings at most, computed once per problem, :attr:`GuidanceProblem.normalization`),
   then squashed into ``(-1, 1)`` like the goal term (``squash=False`` keeps
   the linear standardised value). For ``"fisher"``, whose value belongs to
-  the whole path, the single term is ``sum_j info_w[j] * tanh((m(path) -
-  median) / IQR)`` with the statistics taken over straight ``H``-step paths.
+  the whole path, the single term is ``sum_j info_w[j] a_j * tanh((m(path) -
+  median) / IQR)`` with the statistics taken over straight ``H``-step paths
+  (``a_j = 1`` unless the mission arrives, below).
 
 ``info_w[j] = W_obs``. The goal weights depend on ``goal_term``:
 
@@ -47,6 +48,26 @@ weights mean the same on any map, speed and noise level:
   settings, 8 paired seeds, DP H = 8, ``W_obs = 1.5``) 17 % of runs reached
   the goal with ``"progress"``, 0 % with ``"discounted"`` (0.9), 100 % with
   ``"cost_to_go"``.
+
+  The mission ends at the goal, and a horizon that reaches the goal disk
+  must not be scored as if it went on: with ``"cost_to_go"`` a stage ``j``
+  inside the disk (:attr:`GuidanceProblem.goal_radius`) has ended the mission,
+  so its information term is dropped and it counts as a full step of progress.
+  With the "still travelling" weight ``a_j = clip((d(x_j) - r) / l, 0, 1)``
+  (:func:`magopt.guidance.normalization.arrival_weight`; ``d`` the distance to
+  the goal, ``r`` the goal radius)::
+
+      J = sum_j goal_w[j] (G_j - (1 - a_j)) + sum_j info_w[j] a_j I_j
+
+  which is the formula above wherever the horizon stays a step outside the
+  disk. Without it, once the goal is within the horizon the vehicle is free
+  to spend the remaining stages anywhere (the progress sum only sees where
+  the horizon ends) and the information term makes it circle an informative
+  spot before arriving, one more replanning at a time: measured on
+  ``gaussian`` (DP-seeded NLP, H = 20, 20 paired seeds, ``W_obs = 1.5``) the
+  vehicle orbited the goal and 5 of 20 runs hit the step limit. An arrived
+  stage is worth ``goal_w = W_goal + W_obs``, at least ``W_goal`` more than
+  any stage spent circling (``goal_w G + info_w I >= -W_obs``).
 * ``"progress"``: ``goal_w = W_goal`` (magopt before issue 11).
 * ``"discounted"``: ``goal_w = W_goal discount^(j - 1)``.
 
@@ -82,7 +103,7 @@ from magopt.guidance import normalization as norm
 if TYPE_CHECKING:
     from magopt.guidance.problem import GuidanceProblem
 
-__all__ = ["TO_GO_INFORMATION", "goal_cost", "path_cost", "stage_terms", "stage_weights"]
+__all__ = ["TO_GO_INFORMATION", "goal_cost", "path_cost", "stage_terms", "stage_weights", "travelling"]
 
 #: Information term per step assumed for the rest of the way by ``goal_term="cost_to_go"``:
 #: the shifted term ``1 + I`` at the map's median metric (``I = tanh(0) = 0``).
@@ -136,7 +157,9 @@ def goal_cost(problem: GuidanceProblem, states: ArrayLike, goal: ArrayLike | Non
     Returns
     -------
     ndarray, shape (B,)
-        ``sum_j goal_w[j] G_j`` (:func:`stage_weights`); never infinite.
+        ``sum_j goal_w[j] G_j`` (:func:`stage_weights`), with the arrived
+        stages' ``- goal_w[j] (1 - a_j)`` when :attr:`GuidanceProblem.arrival`;
+        never infinite.
     """
     st = np.asarray(states, dtype=float)
     if st.ndim != 3 or st.shape[2] != 3 or st.shape[1] < 2:
@@ -145,9 +168,42 @@ def goal_cost(problem: GuidanceProblem, states: ArrayLike, goal: ArrayLike | Non
     gw, _ = stage_weights(problem, st.shape[1] - 1)
     nz = problem.normalization
     if problem.normalize:
-        d = norm.distance(st[:, :, :2], g, nz.step_length)
-        return np.asarray(np.diff(d, axis=1) @ gw / nz.step_length)
+        ell = nz.step_length
+        d = norm.distance(st[:, :, :2], g, ell)
+        G = np.diff(d, axis=1) / ell
+        if problem.arrival:
+            r = float(problem.goal_radius)  # type: ignore[arg-type]
+            G = G - (1.0 - norm.arrival_weight(d[:, 1:], r, ell))
+        return np.asarray(G @ gw)
     return np.asarray(np.sum((st[:, 1:, :2] - g) ** 2, axis=2) @ gw)
+
+
+def travelling(
+    problem: GuidanceProblem, states: NDArray[np.float64], goal: ArrayLike | None = None
+) -> NDArray[np.float64]:
+    """Return the "still travelling" weights ``a_j`` of the stages of paths ``(B, n + 1, 3)``.
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        The formulation.
+    states : ndarray, shape (B, n + 1, 3)
+        Paths, ``x_0`` the planning state.
+    goal : array_like, shape (2,), optional
+        Goal override, metres.
+
+    Returns
+    -------
+    ndarray, shape (B, n)
+        :func:`magopt.guidance.normalization.arrival_weight` of ``x_1 .. x_n``
+        when :attr:`GuidanceProblem.arrival`, else ones.
+    """
+    st = np.asarray(states, dtype=float)
+    if not problem.arrival:
+        return np.ones(st.shape[:2], dtype=float)[:, 1:]
+    ell = problem.normalization.step_length
+    d = norm.distance(st[:, 1:, :2], problem.goal_for(goal), ell)
+    return norm.arrival_weight(d, float(problem.goal_radius), ell)  # type: ignore[arg-type]
 
 
 def stage_terms(
@@ -218,15 +274,16 @@ def path_cost(
     ok = problem.feasible(st) if check_feasible else np.ones(b, dtype=bool)
     if problem.w_obs > 0:
         stage = st[:, 1:, :].reshape(-1, 3)
+        a = travelling(problem, st, goal)
         if problem.stage_additive:
             vals = problem.metric_values(stage).reshape(b, h)
-            obs = problem.squash_term((vals - nz.info_center) / nz.info_scale) @ iw
+            obs = (a * problem.squash_term((vals - nz.info_center) / nz.info_scale)) @ iw
         else:
             gr, _ = norm.clamped_derivatives(problem.map, stage[:, :2])
             info = np.einsum("ni,nj->nij", gr, gr) / float(problem.sigma) ** 2
             val = metrics.fisher_metric(info.reshape(b, h, 2, 2).sum(axis=1), nz.prior_std)
             z = (val - nz.info_center) / nz.info_scale
-            obs = (float(np.sum(iw)) if problem.normalize else problem.w_obs) * problem.squash_term(z)
+            obs = ((a @ iw) if problem.normalize else problem.w_obs) * problem.squash_term(z)
     else:
         obs = np.zeros(b)
     obs = np.where(ok, obs, np.inf)

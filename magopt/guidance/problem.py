@@ -382,6 +382,15 @@ class GuidanceProblem(CasadiFace):
         return (self.metric_values(poses) - nz.pose_median) / nz.pose_iqr
 
     @property
+    def arrival(self) -> bool:
+        """Whether a stage inside the goal disk ends the mission (``normalize`` with ``goal_term="cost_to_go"``).
+
+        Such a stage drops its information term and counts as a full step of
+        progress (:mod:`magopt.guidance.numpy_cost`, "still travelling" weights).
+        """
+        return bool(self.normalize and self.goal_term == "cost_to_go")
+
+    @property
     def squashed(self) -> bool:
         """Whether the normalised information term goes through ``tanh`` (``normalize and squash``)."""
         return bool(self.normalize and self.squash)

@@ -18,8 +18,11 @@ Searches (all exact):
   length per step) and, for the information term, the smallest value the
   metric can take anywhere within reach of the node for each remaining stage,
   from rigorous per-cell bounds of the map derivatives (Bernstein
-  coefficients of the bicubic pieces). It returns the same optimum as
-  ``"full"``. Pruning is strong when the goal term dominates and weak where
+  coefficients of the bicubic pieces). Where the goal disk is within reach
+  (the mission ends there, ``GuidanceProblem.arrival``) each remaining stage's
+  bound allows its "still travelling" weight to be as small as the distance
+  still to go permits (see :mod:`~magopt.guidance.planners.dp.fast`). It
+  returns the same optimum as ``"full"``. Pruning is strong when the goal term dominates and weak where
   the information term is large and flat (the vehicle circling an informative
   spot), where it can approach the full tree.
 * ``"auto"`` (default) — ``"full"`` up to 5^4 leaves, else ``"pruned"`` (up

@@ -4,7 +4,10 @@ The bicubic piece of every spline cell is bounded through its Bernstein
 coefficients (the convex-hull property), which gives upper bounds of
 ``|h_x|, |h_y|, |h_xx|, |h_xy|, |h_yy|`` per cell and from them a lower bound
 of each Grammian metric (:func:`cell_metric_lower_bounds`) and an upper bound
-of one reading's information (:func:`cell_gradient_bounds`).
+of one reading's information (:func:`cell_gradient_bounds`). They bound the
+information term of a stage before its "still travelling" weight ``a`` (the
+mission ends at the goal); the searches fold ``a`` in
+(:mod:`~magopt.guidance.planners.dp.fast`).
 """
 
 from __future__ import annotations

@@ -43,9 +43,34 @@ the rest. So:
   bound table ``local`` at the child's and at the start's cell (no per-plan
   Python bound, which cost 70-650 us).
 
+The cost is the problem's (:mod:`magopt.guidance.numpy_cost`): with
+:attr:`~magopt.guidance.problem.GuidanceProblem.arrival` (the default
+``goal_term="cost_to_go"``) the mission ends at the goal, and stage ``j`` has
+the "still travelling" weight ``a_j = clip((d_j - r) / l, 0, 1)`` (``d`` the
+smoothed distance to the goal, ``r`` the goal radius)::
+
+    J = sum_j gw[j] (G_j - (1 - a_j)) + sum_j iw[j] a_j I_j
+
+``a`` depends on the position only, so siblings share it like the goal term:
+it is computed once per node, ``-(1 - a) gw`` goes into the goal term and
+``a`` into the information weight of the children, and the best leaf is
+still the one with the largest key (all leaves tie when ``a = 0``: the first
+is taken, as in the general kernel). Without arrival the radius is replaced
+by ``-inf`` (``a = 1``), so the loop has no flag branch; the multiply costs
+nothing measurable (interleaved with the kernels before the change: 0.98-1.02x).
+
+The branch-and-bound bounds assumed ``a = 1``. A stage ``i`` steps after a
+child at distance ``d'`` has ``d >= d' - i l`` (the smoothed distance is
+1-Lipschitz, one step moves ``l``), so ``a >= a_lo = clip((d' - i l - r) / l,
+0, 1)`` and ``a = 1`` for sure when ``d' - (H - k) l - r >= l``: then the
+bound is the one before. Otherwise (a horizon within reach of the goal disk)
+each remaining stage adds ``-gw (1 - a_lo)`` to the goal bound and its
+information bound ``b`` (the increments of ``local``) enters as
+``min(b, a_lo b) <= a I``.
+
 The result is the exact optimum of the same cost as the general kernel
 (``tests/test_dp_kernels.py`` compares both, and the cross-face tests compare
-the planner with the numpy face and brute force).
+the planner with the numpy face and brute force, near the goal and far from it).
 """
 
 from __future__ import annotations
@@ -83,7 +108,11 @@ def _body(  # pragma: no cover - compiled
     # one specialisation per metric and search: the other branches are pruned before typing
     numba.literally(mid)
     numba.literally(pruned)
-    ca, sa, acts, speed, dt, ell, tiny, eps, delta2, smooth, center, scale, gw, iw, gsuf, goal_uniform, w_obs = par
+    (ca, sa, acts, speed, dt, ell, tiny, eps, delta2, smooth, center, scale, gw, iw, gsuf, goal_uniform, w_obs,
+     arrival, radius) = par
+    # the "still travelling" weight a = clip((d - r) / l, 0, 1) of a stage; r = -inf gives a = 1 everywhere
+    # (no arrival), so the loop below has no flag branch
+    rad = radius if arrival else -np.inf
     node, child, iord, ptr, path, out_idx, out_states = work
     # unpack the tuples once: an element taken in the loop costs a reference count each time
     bx, by, x_lut, y_lut, inv_w, capped, coef = tab
@@ -142,7 +171,10 @@ def _body(  # pragma: no cover - compiled
             dx = px - goal[0]
             dy = py - goal[1]
             dnew = math.sqrt(dx * dx + dy * dy + tiny)
-            gterm = gw[k] * (dnew - node[k, _D]) / ell
+            # the siblings share the position, hence a: fold -(1 - a) gw into the goal term, a into the weight
+            aw = min(max((dnew - rad) / ell, 0.0), 1.0)
+            gterm = gw[k] * ((dnew - node[k, _D]) / ell - (1.0 - aw))
+            wk = iw[k] * aw
             # the map's cell polynomial at the position clamped to the grid (indexed, not via eval_point:
             # the call with seven arrays cost more than the polynomial)
             if mid != GOAL_ONLY:
@@ -167,9 +199,10 @@ def _body(  # pragma: no cover - compiled
             sk = node[k, _S]
             if k + 1 == H:
                 # leaf level: the siblings share the goal term; the best has the largest order key
+                # (inside the goal disk, a = 0, they tie: the first, as the general kernel)
                 kbest = -np.inf
                 abest = 0
-                for a in range(n_a if mid != GOAL_ONLY else 0):
+                for a in range(n_a if (mid != GOAL_ONLY and wk > 0.0) else 0):
                     c = ck * ca[a] - sk * sa[a]
                     s = sk * ca[a] + ck * sa[a]
                     r0 = ell * (hxx * c + hxy * s)
@@ -186,7 +219,7 @@ def _body(  # pragma: no cover - compiled
                 r1 = ell * (hxy * c + hyy * s)
                 if mid != GOAL_ONLY:
                     m = metric_kernel(ga0 + r0 * r0, gb0 + r0 * r1, gd0 + r1 * r1, mid, eps, delta2, smooth)
-                    obs = iw[k] * math.tanh((m - center) / scale)
+                    obs = wk * math.tanh((m - center) / scale)
                 else:
                     m = np.nan
                     obs = 0.0
@@ -217,7 +250,7 @@ def _body(  # pragma: no cover - compiled
                 r1 = ell * (hxy * c + hyy * s)
                 if mid != GOAL_ONLY:
                     m = metric_kernel(ga0 + r0 * r0, gb0 + r0 * r1, gd0 + r1 * r1, mid, eps, delta2, smooth)
-                    obs = iw[k] * math.tanh((m - center) / scale)
+                    obs = wk * math.tanh((m - center) / scale)
                 else:
                     m = np.nan
                     obs = 0.0
@@ -241,10 +274,30 @@ def _body(  # pragma: no cover - compiled
                     lb = gw[H - 1] * (max(dnew - rr * ell, sqrt_tiny) - dnew) / ell
                 else:
                     lb = -gsuf[k + 1]
+                ci = 0
+                cj = 0
                 if mid != GOAL_ONLY:
                     ci = locate(bx, x_lut, iwx, cpx, px)
                     cj = locate(by, y_lut, iwy, cpy, py)
-                    lb += w_obs * max(local[rr, ci, cj], local[H, c0i, c0j] - local[k + 1, c0i, c0j])
+                if dnew - rr * ell - rad >= ell:
+                    # every remaining stage is a step outside the goal disk (d >= dnew - i l): a = 1
+                    if mid != GOAL_ONLY:
+                        lb += w_obs * max(local[rr, ci, cj], local[H, c0i, c0j] - local[k + 1, c0i, c0j])
+                else:
+                    # stage i steps on has a >= a_lo = clip((dnew - i l - r) / l, 0, 1): its goal term
+                    # loses at most gw (1 - a_lo), its information a I >= min(b, a_lo b) for a bound b of I
+                    oc = 0.0
+                    os_ = 0.0
+                    for i in range(1, rr + 1):
+                        alo = min(max((dnew - i * ell - rad) / ell, 0.0), 1.0)
+                        lb -= gw[k + i] * (1.0 - alo)
+                        if mid != GOAL_ONLY:
+                            pc = local[i, ci, cj] - local[i - 1, ci, cj]
+                            ps = local[k + 1 + i, c0i, c0j] - local[k + i, c0i, c0j]
+                            oc += pc if pc < 0.0 else alo * pc
+                            os_ += ps if ps < 0.0 else alo * ps
+                    if mid != GOAL_ONLY:
+                        lb += w_obs * max(oc, os_)
                 node[k + 1, _LB] = lb
             ptr[k] = 0
 
@@ -282,10 +335,11 @@ def _body(  # pragma: no cover - compiled
 #   fb, gb      inner bounds (feasible positions) and grid bounds (evaluation clamp), [x0, x1, y0, y1] m
 #   pose, goal  start [x, y, theta] (m, rad) and goal [x, y] (m)
 #   par         (ca, sa, acts, speed, dt, ell, tiny, eps, delta2, smooth, center, scale, gw, iw, gsuf,
-#               goal_uniform, w_obs): cos and sin of omega dt and the yaw rates omega (n_a,), speed m/s,
-#               step s, step length m, distance smoothing m^2, the metric's regularisation and its
-#               constants, its standardisation, the stage weights (H,), sum(gw[k:]) (H + 1,), whether
-#               gw[1:] are all gw[-1], the information weight (> 0)
+#               goal_uniform, w_obs, arrival, radius): cos and sin of omega dt and the yaw rates omega
+#               (n_a,), speed m/s, step s, step length m, distance smoothing m^2, the metric's
+#               regularisation and its constants, its standardisation, the stage weights (H,),
+#               sum(gw[k:]) (H + 1,), whether gw[1:] are all gw[-1], the information weight (> 0),
+#               whether the mission ends at the goal (GuidanceProblem.arrival) and the goal radius m
 #   local       pruning bounds: per-cell lower bounds of the next R stages (H + 1, ncx, ncy), from the
 #               child's cell and from the start's (ignored by the full search)
 #   work        (node, child, iord, ptr, path, out_idx, out_states): work arrays (H + 1, NODE_COLUMNS),

@@ -9,6 +9,16 @@ locator (:mod:`magopt.maps._bicubic`), the map's inside rule
 (``in_valid_cell``, :meth:`MagneticMap.contains` for one point), the metric
 formula (:data:`magopt.guidance.metrics.metric_kernel`) and the unicycle step
 (:func:`magopt.guidance.planners.steering.unicycle_step`).
+
+The cost is :meth:`GuidanceProblem.path_cost` averaged over the belief
+tracks; with ``arrival`` every track's stages carry their own "still
+travelling" weights ``a = clip((d - r) / l, 0, 1)`` (``-(1 - a) gw`` in the
+goal term, ``a`` on the information term; for ``"fisher"`` the path term is
+weighted by ``sum_j iw[j] a_j``). The pruning bounds treat ``a`` as in
+:mod:`~magopt.guidance.planners.dp.fast`: ``a >= a_lo`` from the distance
+still to go, the goal bound less ``gw (1 - a_lo)`` per remaining stage, a
+per-stage information bound ``b`` as ``min(b, a_lo b)``, and the ``"fisher"``
+bound's weight taken at the end of its range that keeps it a lower bound.
 """
 
 from __future__ import annotations
@@ -39,6 +49,7 @@ def search(  # pragma: no cover - compiled
     gw: _F, iw: _F, w_obs: float, gsuf: _F, goal_uniform: bool,
     pruned: bool, rem_info: _F, squash: bool, local_lb: _F,
     fisher: bool, sig2inv: float, pinv: float, hfac: float, g2max: float,
+    arrival: bool, radius: float,
 ) -> tuple[NDArray[np.int64], float, float, float, int, int]:
     """Depth-first exact search over every option of the planner (compiled).
 
@@ -99,6 +110,13 @@ def search(  # pragma: no cover - compiled
         Weight of the ``"fisher"`` term per unit ``w_obs``.
     g2max : float
         Bound of one reading's information in reach (``"fisher"`` pruning), 1/m^2.
+    arrival : bool
+        The mission ends at the goal (:attr:`GuidanceProblem.arrival`): stage ``j``
+        of a track has the "still travelling" weight ``a_j = clip((d_j - r) / l, 0, 1)``,
+        its goal term is ``gw[j] (G_j - (1 - a_j))`` and its information term
+        ``iw[j] a_j I_j`` (``"fisher"``: ``(sum_j iw[j] a_j) tanh(z)``).
+    radius : float
+        ``r``, the goal radius, m (used with ``arrival``).
 
     Returns
     -------
@@ -138,6 +156,13 @@ def search(  # pragma: no cover - compiled
     use_obs = w_obs > 0.0
     masked = lookup[7]
     fst = np.zeros((H + 1, n_t, 3))  # accumulated reading information per track (fisher)
+    # the "still travelling" weights: r = -inf gives a = 1 everywhere (no arrival)
+    rad = radius if arrival else -np.inf
+    aw = np.ones(n_t)  # a of the children's shared position, per track
+    sacc = np.zeros((H + 1, n_t))  # sum_j iw[j] a_j so far per track (fisher with arrival)
+    isuf = np.zeros(H + 1)  # sum(iw[k:])
+    for j in range(H - 1, -1, -1):
+        isuf[j] = isuf[j + 1] + iw[j]
     trig = np.empty((n_t, 2))
     cos_a = np.empty(n_a)
     sin_a = np.empty(n_a)
@@ -162,6 +187,9 @@ def search(  # pragma: no cover - compiled
                 dy = py - goal[1]
                 dnew = math.sqrt(dx * dx + dy * dy + tiny)
                 dist[k + 1, t] = dnew
+                at = min(max((dnew - rad) / ell, 0.0), 1.0)
+                aw[t] = at
+                sacc[k + 1, t] = sacc[k, t] + iw[k] * at
                 if t == 0:
                     # inner bounds, then the map's own inside rule where it has masked cells
                     feasible = px >= fb[0] and px <= fb[1] and py >= fb[2] and py <= fb[3]
@@ -171,7 +199,7 @@ def search(  # pragma: no cover - compiled
                 trig[t, 1] = math.sin(th)
                 if weights[t] > 0.0:
                     if normalize:
-                        gsum += weights[t] * (dnew - dist[k, t]) / ell
+                        gsum += weights[t] * ((dnew - dist[k, t]) / ell - (1.0 - at))
                     else:
                         gsum += weights[t] * (dx * dx + dy * dy)
                     if use_obs:
@@ -197,7 +225,8 @@ def search(  # pragma: no cover - compiled
                         zz = (trace_inverse_kernel(fa, fo, fd) - center) / scale
                         if squash:
                             zz = math.tanh(zz)
-                        fish_o += weights[t] * hfac * zz
+                        fac = sacc[k + 1, t] / w_obs if arrival else hfac
+                        fish_o += weights[t] * fac * zz
             for a in range(n_a):
                 if not feasible:
                     cs[k, a] = np.inf
@@ -226,7 +255,7 @@ def search(  # pragma: no cover - compiled
                         zz = (m - center) / scale
                         if squash:
                             zz = math.tanh(zz)
-                        osum += weights[t] * zz
+                        osum += weights[t] * (aw[t] * zz)
                 csg[k, a] = gw[k] * gsum
                 if not use_obs:
                     cso[k, a] = 0.0
@@ -299,18 +328,43 @@ def search(  # pragma: no cover - compiled
                 lb = gw[H - 1] * lb
             else:
                 lb = -gsuf[k + 1]
+            # arrival: stage k + 1 + i has d >= d_{k+1} - i l, so a >= a_lo = clip((d_{k+1} - i l - r) / l, 0, 1)
+            # and a = 1 for sure when d_{k+1} - nrem l - r >= l (always without arrival: r = -inf);
+            # otherwise its goal term loses at most gw (1 - a_lo)
+            for t in range(n_t):
+                if weights[t] <= 0.0:
+                    continue
+                dcur = dist[k + 1, t]
+                if dcur - nrem * ell - rad < ell:
+                    for i in range(1, nrem + 1):
+                        alo = min(max((dcur - i * ell - rad) / ell, 0.0), 1.0)
+                        lb -= weights[t] * gw[k + i] * (1.0 - alo)
             if use_obs and not fisher:
                 # stage j > k + 1 lies within (j - k - 1) steps of the child's (shared) position:
-                # local_lb[R, cell] sums the bounds of the next R stages around that cell
-                rr = H - (k + 1)
+                # local_lb[R, cell] sums the bounds of the next R stages around that cell; near the goal
+                # each stage's bound b (the table's increments) enters as a I >= min(b, a_lo b)
+                rr = nrem
                 lloc = 0.0
+                lrem = 0.0
+                near = False
                 for t in range(n_t):
                     if weights[t] <= 0.0:
                         continue
                     ci = locate(tab[0], tab[2], tab[4][0], tab[5][0], pos[k + 1, t, 0])
                     cj = locate(tab[1], tab[3], tab[4][1], tab[5][1], pos[k + 1, t, 1])
-                    lloc += weights[t] * local_lb[rr, ci, cj]
-                lb += w_obs * max(lloc, rem_info[k + 1])
+                    dcur = dist[k + 1, t]
+                    if dcur - rr * ell - rad >= ell:
+                        lloc += weights[t] * local_lb[rr, ci, cj]
+                        lrem += weights[t] * rem_info[k + 1]
+                    else:
+                        near = True
+                        for i in range(1, rr + 1):
+                            alo = min(max((dcur - i * ell - rad) / ell, 0.0), 1.0)
+                            pc = local_lb[i, ci, cj] - local_lb[i - 1, ci, cj]
+                            ps = rem_info[k + i] - rem_info[k + i + 1]
+                            lloc += weights[t] * (pc if pc < 0.0 else alo * pc)
+                            lrem += weights[t] * (ps if ps < 0.0 else alo * ps)
+                lb += w_obs * max(lloc, lrem if near else rem_info[k + 1])
             elif use_obs:
                 # final information <= accumulated + r readings of at most g2max each (Loewner order)
                 lbo = 0.0
@@ -323,7 +377,18 @@ def search(  # pragma: no cover - compiled
                     zz = (trace_inverse_kernel(fa, fo, fd) - center) / scale
                     if squash:
                         zz = math.tanh(zz)
-                    lbo += weights[t] * hfac * zz
+                    fac = hfac
+                    if arrival:
+                        # the weight sum_j iw[j] a_j lies in [so far + sum iw a_lo, so far + sum iw]
+                        shi = sacc[k + 1, t] + isuf[k + 1]
+                        slo = shi
+                        dcur = dist[k + 1, t]
+                        if zz >= 0.0 and dcur - nrem * ell - rad < ell:
+                            slo = sacc[k + 1, t]
+                            for i in range(1, nrem + 1):
+                                slo += iw[k + i] * min(max((dcur - i * ell - rad) / ell, 0.0), 1.0)
+                        fac = slo / w_obs
+                    lbo += weights[t] * fac * zz
                 lb += w_obs * lbo
             if newcost + lb >= best + tol * (1.0 + abs(best)):
                 # siblings share the position, hence the bound, and come in increasing cost

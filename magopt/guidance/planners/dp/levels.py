@@ -2,12 +2,13 @@
 
 The same tree, cost, arithmetic, visiting order and ties as the depth-first
 ``_body`` of :mod:`magopt.guidance.planners.dp.fast` with ``pruned=False`` (see
-its notes: shared positions, rotated headings, the best leaf by the metric's
-order key), without the stack bookkeeping: two levels of nodes in one work
-array, node ``q``'s children at ``q n_a + a`` (so the best sequence is the
-base-``n_a`` digits of its leaf parent), about 10 % faster. Trees with more
-than :data:`LEVEL_NODES` leaf parents use the depth-first search (work arrays
-of two levels would not fit in cache, or in memory).
+its notes: shared positions, rotated headings, the arrival weight ``a`` of the
+shared position, the best leaf by the metric's order key), without the stack
+bookkeeping: two levels of nodes in one work array, node ``q``'s children at
+``q n_a + a`` (so the best sequence is the base-``n_a`` digits of its leaf
+parent), about 10 % faster. Trees with more than :data:`LEVEL_NODES` leaf
+parents use the depth-first search (work arrays of two levels would not fit
+in cache, or in memory).
 """
 
 from __future__ import annotations
@@ -39,7 +40,8 @@ def _level_body(  # pragma: no cover - compiled
     # the exhaustive tree level by level (same arithmetic, same order and ties as _body's full search);
     # lvl (2, NODE_COLUMNS, n_a^(H - 1)) holds two levels, a node q's children are q * n_a + a
     numba.literally(mid)
-    ca, sa, acts, speed, dt, ell, tiny, eps, delta2, smooth, center, scale, gw, iw, _, _, _ = par
+    ca, sa, acts, speed, dt, ell, tiny, eps, delta2, smooth, center, scale, gw, iw, _, _, _, arrival, radius = par
+    rad = radius if arrival else -np.inf  # r = -inf: a = 1 everywhere (no arrival), no flag in the loop
     bx, by, x_lut, y_lut, inv_w, capped, coef = tab
     iwx = inv_w[0]
     iwy = inv_w[1]
@@ -83,7 +85,10 @@ def _level_body(  # pragma: no cover - compiled
             dx = px - goal[0]
             dy = py - goal[1]
             dnew = math.sqrt(dx * dx + dy * dy + tiny)
-            gterm = gw[k] * (dnew - lvl[cur, _D, p]) / ell
+            # the "still travelling" weight a of the children's shared position (fast._body)
+            aw = min(max((dnew - rad) / ell, 0.0), 1.0)
+            gterm = gw[k] * ((dnew - lvl[cur, _D, p]) / ell - (1.0 - aw))
+            wk = iw[k] * aw
             if mid != GOAL_ONLY:
                 qx = min(max(px, gb[0]), gb[1])
                 qy = min(max(py, gb[2]), gb[3])
@@ -116,8 +121,8 @@ def _level_body(  # pragma: no cover - compiled
                     r1 = ell * (hxy * c + hyy * s)
                     if inner:
                         m = metric_kernel(ga0 + r0 * r0, gb0 + r0 * r1, gd0 + r1 * r1, mid, eps, delta2, smooth)
-                        obs = iw[k] * math.tanh((m - center) / scale)
-                    else:
+                        obs = wk * math.tanh((m - center) / scale)
+                    elif wk > 0.0:  # (inside the goal disk the leaves tie: the first, as the general kernel)
                         key = metric_order_kernel(ga0 + r0 * r0, gb0 + r0 * r1, gd0 + r1 * r1, mid, eps, delta2, smooth)
                         if key > kbest:
                             kbest = key
@@ -145,7 +150,7 @@ def _level_body(  # pragma: no cover - compiled
                 r0 = ell * (hxx * c + hxy * s)
                 r1 = ell * (hxy * c + hyy * s)
                 m = metric_kernel(ga0 + r0 * r0, gb0 + r0 * r1, gd0 + r1 * r1, mid, eps, delta2, smooth)
-                obs = iw[k] * math.tanh((m - center) / scale)
+                obs = wk * math.tanh((m - center) / scale)
             leaves += n_a
             newcost = cum + gterm + obs
             if newcost < best:

@@ -87,7 +87,9 @@ class DPPlanner(Planner):
     Notes
     -----
     ``Plan.terms`` holds the weighted ``"goal"`` and ``"obs"`` terms (summing
-    to ``cost``); ``Plan.info`` holds ``dt``, ``nodes`` (expanded),
+    to ``cost``; with :attr:`GuidanceProblem.arrival` the goal term includes the
+    arrived stages' ``-gw (1 - a)`` and the information term is ``a``-weighted,
+    as :meth:`GuidanceProblem.path_cost`); ``Plan.info`` holds ``dt``, ``nodes`` (expanded),
     ``leaves`` (complete sequences evaluated), ``search``, ``belief_mode``,
     ``info_active`` (hybrid), ``high_information``, ``information_level``
     (the standardised metric at the next pose) and ``goal_distance`` (m).
@@ -304,7 +306,7 @@ class DPPlanner(Planner):
             bool(np.all(gw[1:] == gw[-1])),
             bool(pruned), rem, bool(prob.squashed), local,
             bool(fisher), 1.0 / float(prob.sigma) ** 2, 1.0 / float(nz.prior_std) ** 2,
-            hfac, float(g2max),
+            hfac, float(g2max), bool(prob.arrival), float(prob.goal_radius),  # type: ignore[arg-type]
         )
         idx, best, bg, bo, nodes, leaves = res
         return np.asarray(idx), float(best), float(bg), float(bo), int(nodes), int(leaves)
@@ -351,6 +353,7 @@ class DPPlanner(Planner):
                 float(nz.eps), delta2, smooth, float(nz.info_center), float(nz.info_scale),
                 np.ascontiguousarray(gw, dtype=float), np.ascontiguousarray(iw, dtype=float), gsuf,
                 bool(np.all(gw[1:] == gw[-1])), float(prob.w_obs),
+                bool(prob.arrival), float(prob.goal_radius),  # type: ignore[arg-type]
             )
             out_idx = np.zeros(H, dtype=np.int64)
             out_states = np.zeros((H + 1, 3))

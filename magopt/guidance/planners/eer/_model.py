@@ -22,7 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from magopt.guidance.planners.eer._grid import gather_units, kernel_symmetric
-from magopt.guidance.planners.eer._kernels import mean_paths, read_grid, read_units
+from magopt.guidance.planners.eer._kernels import read_grid, read_units
+from magopt.guidance.planners.eer._paths import mean_paths
 from magopt.guidance.planners.eer.arcs import Arcs
 from magopt.guidance.problem import GuidanceProblem
 
