@@ -131,7 +131,16 @@ def test_paths_feasible_is_the_problems_feasible():
         st[110:200, 1:, :2] = st[110:200, :1, :2] * 0.3  # shorter excursions: some feasible
         want = prob.feasible(st)
         assert want.any() and not want.all()
-        np.testing.assert_array_equal(paths_feasible(m, prob.inner_bounds, st), want)
+        np.testing.assert_array_equal(paths_feasible(prob, st), want)
+        # with terminal viability: random headings, the turning circle (R = 0.5 m) near the edges
+        viab = prob.with_(turn_rate=0.5)
+        st[:, :, 2] = rng.uniform(-np.pi, np.pi, (400, 4))
+        want_v = viab.feasible(st)
+        assert (want & ~want_v).any() and want_v.any()
+        np.testing.assert_array_equal(paths_feasible(viab, st), want_v)
+        goal = st[300, -1, :2]  # an override goal: its arrival makes the path viable
+        if prob.feasible(st[300:301])[0]:
+            assert paths_feasible(viab, st[300:301], goal)[0] and viab.feasible(st[300:301], goal)[0]
 
 
 def _results_equal(a, b):

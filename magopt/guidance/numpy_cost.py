@@ -86,10 +86,31 @@ are infeasible: the numpy face gives them an infinite cost. The CasADi face
 cannot see the map edge (its B-spline is 0 outside the grid): NLP
 transcriptions add the bounds of :attr:`GuidanceProblem.inner_bounds` as
 constraints.
+
+Terminal viability
+------------------
+With :attr:`GuidanceProblem.turn_rate` a path is feasible only if it has
+arrived (a predicted position ``x_j``, ``j = 1 .. H``, in the goal disk,
+``d(x_j) <= goal_radius`` with the smoothed distance of
+:func:`magopt.guidance.normalization.distance`: the mission ends there, what
+follows is never flown) or its last pose ``x_H`` can turn at ``+turn_rate`` or
+``-turn_rate`` forever inside :attr:`GuidanceProblem.inner_bounds` (the box;
+masked cells stay the per-position rule). Arrival anywhere, not only at
+``x_H``, keeps the rule recursively feasible: the plan of the next step can
+continue the shifted plan (a path through the disk keeps its arrived stage
+until the vehicle is there; a viable last pose continues on its circle). Turning at ``omega`` from ``x_H``,
+the discrete unicycle (:meth:`Unicycle.rollout`: a step ``l`` along the
+heading, then a turn by ``phi = omega dt``) visits the vertices of a regular
+polygon on the circle of radius ``R = l / (2 sin(phi / 2))`` whose centre is
+``p_H + (l / 2) u(theta_H) + sign(omega) A n(theta_H)``, ``A = l / (2 tan(phi / 2))``
+(``u`` the heading, ``n`` its left normal): the first chord starts at ``p_H``
+along ``theta_H`` and the centre lies on its bisector. The pose is viable when
+one of the two circles lies in the box (:func:`turn_circles`, :func:`viable`).
 """
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -103,7 +124,18 @@ from magopt.guidance import normalization as norm
 if TYPE_CHECKING:
     from magopt.guidance.problem import GuidanceProblem
 
-__all__ = ["TO_GO_INFORMATION", "goal_cost", "path_cost", "stage_terms", "stage_weights", "travelling"]
+__all__ = [
+    "TO_GO_INFORMATION",
+    "goal_cost",
+    "path_cost",
+    "stage_terms",
+    "stage_weights",
+    "travelling",
+    "turn_circles",
+    "viability_constants",
+    "viable",
+    "viable_paths",
+]
 
 #: Information term per step assumed for the rest of the way by ``goal_term="cost_to_go"``:
 #: the shifted term ``1 + I`` at the map's median metric (``I = tanh(0) = 0``).
@@ -271,7 +303,7 @@ def path_cost(
     nz = problem.normalization
     goal_t = goal_cost(problem, st, goal)
     _, iw = stage_weights(problem, h)
-    ok = problem.feasible(st) if check_feasible else np.ones(b, dtype=bool)
+    ok = problem.feasible(st, goal) if check_feasible else np.ones(b, dtype=bool)
     if problem.w_obs > 0:
         stage = st[:, 1:, :].reshape(-1, 3)
         a = travelling(problem, st, goal)
@@ -289,3 +321,135 @@ def path_cost(
     obs = np.where(ok, obs, np.inf)
     cost = np.where(ok, goal_t + obs, np.inf)
     return cost, {"goal": goal_t, "obs": obs}
+
+
+def turn_circles(
+    poses: ArrayLike, turn_rate: float, dt: float, step_length: float
+) -> tuple[NDArray[np.float64], float]:
+    """Circles of the discrete unicycle turning for ever at ``+turn_rate`` and ``-turn_rate`` from poses.
+
+    Parameters
+    ----------
+    poses : array_like, shape (..., 3)
+        Start poses ``[x, y, theta]`` (m, m, rad).
+    turn_rate : float
+        Yaw rate magnitude, rad/s (> 0, ``turn_rate * dt <= pi``).
+    dt : float
+        Step, s.
+    step_length : float
+        ``l = V dt``, metres.
+
+    Returns
+    -------
+    centres : ndarray, shape (..., 2, 2)
+        ``centres[..., 0, :]`` the centre turning left (``+turn_rate``),
+        ``centres[..., 1, :]`` turning right, metres.
+    radius : float
+        ``R = l / (2 sin(turn_rate dt / 2))``, metres; every later position lies on the circle.
+    """
+    p = np.asarray(poses, dtype=float)
+    h, across, radius = _circle_offsets(turn_rate, dt, step_length)
+    c = np.cos(p[..., 2])
+    s = np.sin(p[..., 2])
+    mx = p[..., 0] + h * c
+    my = p[..., 1] + h * s
+    out = np.empty((*p.shape[:-1], 2, 2))
+    out[..., 0, 0] = mx - across * s
+    out[..., 0, 1] = my + across * c
+    out[..., 1, 0] = mx + across * s
+    out[..., 1, 1] = my - across * c
+    return out, radius
+
+
+def _circle_offsets(turn_rate: float, dt: float, step_length: float) -> tuple[float, float, float]:
+    """``(l / 2, A, R)`` of :func:`turn_circles`, metres."""
+    half = 0.5 * float(turn_rate) * float(dt)
+    h = 0.5 * float(step_length)
+    return h, h * math.cos(half) / math.sin(half), h / math.sin(half)
+
+
+def viable(problem: GuidanceProblem, poses: ArrayLike, goal: ArrayLike | None = None) -> NDArray[np.bool_]:
+    """Whether last poses of paths can end the mission or turn for ever inside the box (module notes).
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        The formulation; without :attr:`~GuidanceProblem.turn_rate` every pose is viable.
+    poses : array_like, shape (..., 3)
+        Terminal poses ``x_H`` (m, m, rad).
+    goal : array_like, shape (2,), optional
+        Goal override, metres.
+
+    Returns
+    -------
+    ndarray of bool, shape (...)
+        ``True`` where arrived (``d <= goal_radius``) or a turning circle lies in :attr:`~GuidanceProblem.inner_bounds`.
+    """
+    p = np.asarray(poses, dtype=float)
+    if problem.turn_rate is None:
+        return np.ones(p.shape[:-1], dtype=bool)
+    ell = float(problem.vehicle.step_length)
+    centres, radius = turn_circles(p, float(problem.turn_rate), float(problem.vehicle.dt), ell)
+    (x0, x1), (y0, y1) = problem.inner_bounds
+    cx = centres[..., 0]
+    cy = centres[..., 1]
+    inside = (cx >= x0 + radius) & (cx <= x1 - radius) & (cy >= y0 + radius) & (cy <= y1 - radius)
+    arrived = norm.distance(p[..., :2], problem.goal_for(goal), ell) <= float(problem.goal_radius)  # type: ignore[arg-type]
+    return np.asarray(arrived | np.any(inside, axis=-1))
+
+
+def viable_paths(problem: GuidanceProblem, states: ArrayLike, goal: ArrayLike | None = None) -> NDArray[np.bool_]:
+    """Whether paths have arrived (a position after the start in the goal disk) or end :func:`viable`.
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        The formulation; without :attr:`~GuidanceProblem.turn_rate` every path passes.
+    states : array_like, shape (..., H + 1, 3)
+        Paths ``x_0 .. x_H`` (m, m, rad); ``x_0`` is not checked.
+    goal : array_like, shape (2,), optional
+        Goal override, metres.
+
+    Returns
+    -------
+    ndarray of bool, shape (...)
+        The terminal viability rule of the module notes.
+    """
+    st = np.asarray(states, dtype=float)
+    ok = viable(problem, st[..., -1, :], goal)
+    if problem.turn_rate is None or st.shape[-2] < 3:
+        return ok
+    d = norm.distance(st[..., 1:-1, :2], problem.goal_for(goal), float(problem.vehicle.step_length))
+    return np.asarray(ok | np.any(d <= float(problem.goal_radius), axis=-1))  # type: ignore[arg-type]
+
+
+def viability_constants(problem: GuidanceProblem) -> tuple[NDArray[np.float64], float, float, float]:
+    """Return the terminal viability rule as constants of the compiled searches.
+
+    A terminal pose ``(px, py, cos, sin)`` at smoothed distance ``d`` is viable when
+    ``d <= goal_radius``, or when ``px, py`` keep ``far`` from every side of the inner
+    box, or when a centre ``(px + h cos -+ A sin, py + h sin +- A cos)`` lies in ``box``.
+    Without :attr:`~GuidanceProblem.turn_rate` the box is infinite, ``far = -inf`` and
+    ``h = A = 0``, so the same arithmetic passes every pose (no flag branch).
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        The formulation.
+
+    Returns
+    -------
+    box : ndarray, shape (4,)
+        ``[x0 + R, x1 - R, y0 + R, y1 - R]``: where a circle's centre may lie, metres.
+    h, across : float
+        ``l / 2`` and ``A`` of :func:`turn_circles`, metres.
+    far : float
+        ``2 R``: a position this far from each side is viable at any heading, metres.
+    """
+    if problem.turn_rate is None:
+        return np.array([-np.inf, np.inf, -np.inf, np.inf]), 0.0, 0.0, -np.inf
+    h, across, radius = _circle_offsets(
+        float(problem.turn_rate), float(problem.vehicle.dt), float(problem.vehicle.step_length)
+    )
+    (x0, x1), (y0, y1) = problem.inner_bounds
+    return np.array([x0 + radius, x1 - radius, y0 + radius, y1 - radius]), h, across, 2.0 * radius

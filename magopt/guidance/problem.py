@@ -113,6 +113,12 @@ class GuidanceProblem(CasadiFace):
     stages : str
         Stage range, one of :data:`STAGES`: ``"all"`` (``j = 1 .. H``) or
         ``"paper"`` (``j = 2 .. H``, the sum of the paper's equation as printed).
+    turn_rate : float or None
+        Yaw rate the vehicle can hold to turn around, rad/s (> 0, at most
+        ``pi / dt``). With it a path is feasible only if it has arrived (a
+        stage in the goal disk) or its last pose can circle at ``+turn_rate`` or ``-turn_rate`` for ever
+        inside :attr:`inner_bounds` (terminal viability, see
+        :mod:`magopt.guidance.numpy_cost`); ``None`` (default) checks nothing.
 
     Notes
     -----
@@ -137,6 +143,7 @@ class GuidanceProblem(CasadiFace):
     goal_term: str = "cost_to_go"
     discount: float = 0.9
     stages: str = "all"
+    turn_rate: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.map, MagneticMap):
@@ -177,6 +184,14 @@ class GuidanceProblem(CasadiFace):
         else:
             _validate.positive("prior_std (m)", self.prior_std)
         _validate.positive("regularization", self.regularization, allow_none=True)
+        if self.turn_rate is not None:
+            tr = _validate.positive("turn_rate (rad/s)", self.turn_rate)
+            if tr * float(self.vehicle.dt) > np.pi:
+                raise InvalidInputError(
+                    f"turn_rate must be in (0, pi / dt] = (0, {np.pi / float(self.vehicle.dt):g}] rad/s "
+                    f"(at most half a turn per step), got {self.turn_rate!r}"
+                )
+            object.__setattr__(self, "turn_rate", tr)
         if not bool(self.inside(g[None, :])[0]):
             (x0, x1), (y0, y1) = self.map.bounds
             (ix0, ix1), (iy0, iy1) = self.inner_bounds
@@ -453,21 +468,25 @@ class GuidanceProblem(CasadiFace):
         """
         return numpy_cost.stage_terms(self, pose_prev, pose, goal)
 
-    def feasible(self, states: ArrayLike) -> NDArray[np.bool_]:
-        """Whether every predicted position of each path keeps the map margin.
+    def feasible(self, states: ArrayLike, goal: ArrayLike | None = None) -> NDArray[np.bool_]:
+        """Whether every predicted position of each path keeps the map margin (and the last pose is viable).
 
         Parameters
         ----------
         states : array_like, shape (B, H + 1, 3) or (H + 1, 3)
             Paths; the start ``states[:, 0]`` is not checked.
+        goal : array_like, shape (2,), optional
+            Goal override, metres (the arrival of the viability rule).
 
         Returns
         -------
         ndarray of bool, shape (B,) (or a 0-d array for one path)
-            ``True`` where all of ``states[:, 1:]`` are :meth:`inside`.
+            ``True`` where all of ``states[:, 1:]`` are :meth:`inside` and, with
+            :attr:`turn_rate`, arrived or viable (:func:`~magopt.guidance.numpy_cost.viable_paths`).
         """
         st = np.asarray(states, dtype=float)
-        return np.all(self.inside(st[..., 1:, :2]), axis=-1)
+        ok = np.all(self.inside(st[..., 1:, :2]), axis=-1)
+        return np.asarray(ok if self.turn_rate is None else ok & numpy_cost.viable_paths(self, st, goal))
 
     def path_cost(
         self, states: ArrayLike, goal: ArrayLike | None = None, check_feasible: bool = True

@@ -66,6 +66,7 @@ from magopt.estimation.sensor import Magnetometer
 from magopt.estimation.vehicle import Unicycle
 from magopt.guidance.planners import make_planner, rate_options
 from magopt.guidance.planners.base import Planner
+from magopt.guidance.planners.dp.planner import DEFAULT_ACTIONS_DEG
 from magopt.guidance.problem import GuidanceProblem
 from magopt.maps.catalog import names as builtin_names
 from magopt.maps.catalog import resolve
@@ -74,7 +75,7 @@ from magopt.rng import RngLike
 from magopt.sim.closed_loop import simulate
 from magopt.sim.run import Run
 
-__all__ = ["MISSIONS", "PRESETS", "Scenario", "default_mission", "map_scale", "sensor_steps"]
+__all__ = ["MISSIONS", "PRESETS", "Scenario", "default_mission", "map_scale", "sensor_steps", "turn_rate"]
 
 #: Start pose ``(x, y, theta)`` (m, m, rad) and goal ``(x, y)`` (m) of the built-in maps' standard missions.
 MISSIONS: dict[str, tuple[tuple[float, float, float], tuple[float, float]]] = {
@@ -201,6 +202,30 @@ def _floats(name: str, value: Any, n: int, *, low: float | None = None) -> tuple
     return None if arr is None else tuple(float(x) for x in arr)
 
 
+def turn_rate(actions_deg: tuple[float, ...] | None, dt: float) -> float | None:
+    """Return the turn rate of a scenario's problem: the largest yaw-rate magnitude, rad/s.
+
+    Parameters
+    ----------
+    actions_deg : tuple of float or None
+        The scenario's yaw rates, deg/s; ``None``: the DP planner's default
+        (:data:`~magopt.guidance.planners.dp.planner.DEFAULT_ACTIONS_DEG`).
+    dt : float
+        Step, s (> 0).
+
+    Returns
+    -------
+    float or None
+        ``max |actions|`` in rad/s, capped at ``pi / dt`` (half a turn per step);
+        ``None`` when every rate is 0 (no terminal viability check).
+    """
+    acts = DEFAULT_ACTIONS_DEG if actions_deg is None else actions_deg
+    rate = math.radians(max(abs(float(a)) for a in acts))
+    if rate <= 0.0:
+        return None
+    return min(rate, math.pi / float(dt))
+
+
 @dataclass(frozen=True)
 class Scenario:
     """One closed-loop mission (validated, frozen; SI units).
@@ -246,7 +271,10 @@ class Scenario:
         Seed of :meth:`run` when no ``rng`` is given (>= 0).
     actions_deg : tuple of float, optional
         Discrete yaw rates, deg/s, of the planners built by :meth:`planner`
-        (for ``goal`` and ``nlp`` the largest magnitude bounds the rate).
+        (for ``goal`` and ``nlp`` the largest magnitude bounds the rate). With
+        ``viability``, their largest magnitude (default: that of the DP planner's
+        :data:`~magopt.guidance.planners.dp.planner.DEFAULT_ACTIONS_DEG`, 45 deg/s)
+        is also the problem's :attr:`~magopt.guidance.problem.GuidanceProblem.turn_rate`.
     sensor_rate : float, optional
         Magnetometer reading rate, Hz; one reading every ``1 / (sensor_rate dt)``
         steps, which must be a whole number (default ``None``: every step).
@@ -254,6 +282,16 @@ class Scenario:
         The faster rate, Hz, used after a plan flags high information
         (:attr:`~magopt.guidance.planners.base.Plan.high_information`: the
         adaptive rate); ``>= sensor_rate``. Default ``None``: no adaptive rate.
+    viability : bool
+        Terminal viability (default off): every plan must end arrived or able
+        to circle at the largest yaw rate inside the map
+        (:attr:`~magopt.guidance.problem.GuidanceProblem.turn_rate`, set by
+        :func:`turn_rate`, at most ``pi / dt``; none if every rate is 0). Off by
+        default because it did not pay where it matters most: on the
+        ``"hardware"`` preset (1.15 m turning radius, goal 0.5 m below the
+        lab's top edge) it cut arrivals from 80 % to 50 % of 20 paired seeds
+        at ``W_obs = 1.5`` and the runs that left the map still did (5 of 20:
+        the belief mean was inside the margin, the truth 0.36-0.70 m away).
     """
 
     map: MagneticMap
@@ -276,6 +314,7 @@ class Scenario:
     actions_deg: tuple[float, ...] | None = None
     sensor_rate: float | None = None
     sensor_rate_high: float | None = None
+    viability: bool = False
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -289,6 +328,7 @@ class Scenario:
         set_(self, "sigma_xy", v.nonneg("sigma_xy (m)", self.sigma_xy, allow_none=True))
         set_(self, "p0_std", _floats("p0_std (m, m, rad)", self.p0_std, 3, low=0.0))
         set_(self, "particles", v.integer("particles", self.particles, 1))
+        v.flag("viability", self.viability)
         set_(self, "steps", v.integer("steps", self.steps, 1, allow_none=True))
         set_(self, "seed", v.integer("seed", self.seed, 0))
         if self.actions_deg is not None:
@@ -316,6 +356,7 @@ class Scenario:
         prob = GuidanceProblem(
             self.map, veh, goal=goal, w_goal=self.w_goal, w_obs=self.w_obs, horizon=self.horizon,
             metric=self.metric, sigma=self.sigma,
+            turn_rate=turn_rate(self.actions_deg, self.dt) if self.viability else None,
         )
         if not bool(self.map.contains(start[None, :2])[0]):
             (x0, x1), (y0, y1) = self.map.bounds

@@ -59,7 +59,10 @@ H = 8 on ``lab`` only 17-20 % of runs reached the goal; the default
 :mod:`magopt.guidance.numpy_cost`) and reaches it in every run measured.
 
 Infeasible sequences (a predicted position outside
-:meth:`~magopt.guidance.problem.GuidanceProblem.inside`) are discarded; if none is
+:meth:`~magopt.guidance.problem.GuidanceProblem.inside`, or, with
+:attr:`~magopt.guidance.problem.GuidanceProblem.turn_rate`, a path that neither
+arrives nor ends able to circle inside the map: terminal viability,
+:mod:`magopt.guidance.numpy_cost`) are discarded; if none is
 feasible the plan has status ``INFEASIBLE`` and turns toward the centre of
 the map at the largest yaw rate available.
 

@@ -68,6 +68,16 @@ each remaining stage adds ``-gw (1 - a_lo)`` to the goal bound and its
 information bound ``b`` (the increments of ``local``) enters as
 ``min(b, a_lo b) <= a I``.
 
+Terminal viability (:attr:`~magopt.guidance.problem.GuidanceProblem.turn_rate`,
+:func:`magopt.guidance.numpy_cost.viable_paths`): a leaf is kept only if the path has
+arrived (column ``_AR``: a stage in the goal disk) or its last pose can turn for ever
+inside the box. The last heading is the leaf's own, so the best-key pick at the leaf
+level skips the non-viable siblings (one test per leaf parent, "far from every side",
+passes all of them away from the walls); the bounds are unchanged (they bound a
+superset), so the branch and bound stays exact. ``par`` carries the rule as constants
+(:func:`~magopt.guidance.numpy_cost.viability_constants`) that pass every leaf without
+a turn rate: no flag branch.
+
 The result is the exact optimum of the same cost as the general kernel
 (``tests/test_dp_kernels.py`` compares both, and the cross-face tests compare
 the planner with the numpy face and brute force, near the goal and far from it).
@@ -95,9 +105,10 @@ Result = tuple[float, float, float, int, int, float]
 #: The ``mid`` of the variants without an information term (``w_obs = 0``: no map reads).
 GOAL_ONLY = 4
 # columns of the per-depth node array
-_X, _Y, _C, _S, _D, _CUM, _CG, _CO, _LB = range(9)
+# (_AR: 1 when a stage after the start lies in the goal disk: the mission has ended, the path is viable)
+_X, _Y, _C, _S, _D, _CUM, _CG, _CO, _LB, _AR = range(10)
 #: Columns of the ``node`` work array, shape ``(H + 1, NODE_COLUMNS)``.
-NODE_COLUMNS = 9
+NODE_COLUMNS = 10
 
 
 @numba.njit(cache=True, nogil=True)
@@ -109,7 +120,11 @@ def _body(  # pragma: no cover - compiled
     numba.literally(mid)
     numba.literally(pruned)
     (ca, sa, acts, speed, dt, ell, tiny, eps, delta2, smooth, center, scale, gw, iw, gsuf, goal_uniform, w_obs,
-     arrival, radius) = par
+     arrival, radius, vb, vh, va, vfar) = par
+    vx0 = vb[0]
+    vx1 = vb[1]
+    vy0 = vb[2]
+    vy1 = vb[3]
     # the "still travelling" weight a = clip((d - r) / l, 0, 1) of a stage; r = -inf gives a = 1 everywhere
     # (no arrival), so the loop below has no flag branch
     rad = radius if arrival else -np.inf
@@ -140,6 +155,7 @@ def _body(  # pragma: no cover - compiled
     node[0, _CUM] = 0.0
     node[0, _CG] = 0.0
     node[0, _CO] = 0.0
+    node[0, _AR] = 0.0
     best = np.inf
     best_g = np.inf
     best_o = np.inf
@@ -198,21 +214,49 @@ def _body(  # pragma: no cover - compiled
             ck = node[k, _C]
             sk = node[k, _S]
             if k + 1 == H:
-                # leaf level: the siblings share the goal term; the best has the largest order key
-                # (inside the goal disk, a = 0, they tie: the first, as the general kernel)
+                # leaf level: the siblings share the goal term; the best viable one has the largest order
+                # key (inside the goal disk, a = 0, they tie: the first, as the general kernel)
                 kbest = -np.inf
-                abest = 0
-                for a in range(n_a if (mid != GOAL_ONLY and wk > 0.0) else 0):
+                abest = -1
+                # terminal viability: arrived (here or before), or far from every side (any heading), else
+                # per child
+                every = node[k, _AR] > 0.0 or dnew <= radius or (
+                    px - fx0 >= vfar and fx1 - px >= vfar and py - fy0 >= vfar and fy1 - py >= vfar
+                )
+                keyed = mid != GOAL_ONLY and wk > 0.0
+                for a in range(n_a):
                     c = ck * ca[a] - sk * sa[a]
                     s = sk * ca[a] + ck * sa[a]
+                    if not every:
+                        mx = px + vh * c
+                        my = py + vh * s
+                        lx = mx - va * s
+                        ly = my + va * c
+                        rx = mx + va * s
+                        ry = my - va * c
+                        if not (
+                            (lx >= vx0 and lx <= vx1 and ly >= vy0 and ly <= vy1)
+                            or (rx >= vx0 and rx <= vx1 and ry >= vy0 and ry <= vy1)
+                        ):
+                            continue
+                    if not keyed:
+                        abest = a
+                        break
                     r0 = ell * (hxx * c + hxy * s)
                     r1 = ell * (hxy * c + hyy * s)
                     key = metric_order_kernel(
                         ga0 + r0 * r0, gb0 + r0 * r1, gd0 + r1 * r1, mid, eps, delta2, smooth
                     )
-                    if key > kbest:
+                    if key > kbest or abest < 0:
                         kbest = key
                         abest = a
+                leaves += n_a
+                if abest < 0:
+                    # no viable child
+                    if k == 0:
+                        break
+                    k -= 1
+                    continue
                 c = ck * ca[abest] - sk * sa[abest]
                 s = sk * ca[abest] + ck * sa[abest]
                 r0 = ell * (hxx * c + hxy * s)
@@ -223,7 +267,6 @@ def _body(  # pragma: no cover - compiled
                 else:
                     m = np.nan
                     obs = 0.0
-                leaves += n_a
                 newcost = node[k, _CUM] + gterm + obs
                 if newcost < best:
                     best = newcost
@@ -243,6 +286,7 @@ def _body(  # pragma: no cover - compiled
             node[k + 1, _Y] = py
             node[k + 1, _D] = dnew
             node[k + 1, _CG] = node[k, _CG] + gterm
+            node[k + 1, _AR] = 1.0 if (node[k, _AR] > 0.0 or dnew <= radius) else 0.0
             for a in range(n_a):
                 c = ck * ca[a] - sk * sa[a]
                 s = sk * ca[a] + ck * sa[a]
@@ -335,11 +379,12 @@ def _body(  # pragma: no cover - compiled
 #   fb, gb      inner bounds (feasible positions) and grid bounds (evaluation clamp), [x0, x1, y0, y1] m
 #   pose, goal  start [x, y, theta] (m, rad) and goal [x, y] (m)
 #   par         (ca, sa, acts, speed, dt, ell, tiny, eps, delta2, smooth, center, scale, gw, iw, gsuf,
-#               goal_uniform, w_obs, arrival, radius): cos and sin of omega dt and the yaw rates omega
+#               goal_uniform, w_obs, arrival, radius, vb, vh, va, vfar): cos and sin of omega dt and the yaw rates omega
 #               (n_a,), speed m/s, step s, step length m, distance smoothing m^2, the metric's
 #               regularisation and its constants, its standardisation, the stage weights (H,),
 #               sum(gw[k:]) (H + 1,), whether gw[1:] are all gw[-1], the information weight (> 0),
-#               whether the mission ends at the goal (GuidanceProblem.arrival) and the goal radius m
+#               whether the mission ends at the goal (GuidanceProblem.arrival) and the goal radius m, and
+#               the terminal viability rule (numpy_cost.viability_constants: centre box (4,), h, A, far m)
 #   local       pruning bounds: per-cell lower bounds of the next R stages (H + 1, ncx, ncy), from the
 #               child's cell and from the start's (ignored by the full search)
 #   work        (node, child, iord, ptr, path, out_idx, out_states): work arrays (H + 1, NODE_COLUMNS),

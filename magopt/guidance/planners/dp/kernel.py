@@ -50,6 +50,7 @@ def search(  # pragma: no cover - compiled
     pruned: bool, rem_info: _F, squash: bool, local_lb: _F,
     fisher: bool, sig2inv: float, pinv: float, hfac: float, g2max: float,
     arrival: bool, radius: float,
+    vb: _F, vh: float, va: float, vfar: float,
 ) -> tuple[NDArray[np.int64], float, float, float, int, int]:
     """Depth-first exact search over every option of the planner (compiled).
 
@@ -116,7 +117,18 @@ def search(  # pragma: no cover - compiled
         its goal term is ``gw[j] (G_j - (1 - a_j))`` and its information term
         ``iw[j] a_j I_j`` (``"fisher"``: ``(sum_j iw[j] a_j) tanh(z)``).
     radius : float
-        ``r``, the goal radius, m (used with ``arrival``).
+        ``r``, the goal radius, m (used with ``arrival``, and by the terminal viability rule).
+    vb : ndarray, shape (4,)
+        Where a terminal turning circle's centre may lie, ``[x0, x1, y0, y1]`` m
+        (:func:`magopt.guidance.numpy_cost.viability_constants`; infinite: no rule).
+    vh, va : float
+        ``l / 2`` and ``A``: the centres of the two turning circles of a terminal pose
+        ``(p, u)`` are ``p + vh u -+ va n`` (``n`` the left normal), m.
+    vfar : float
+        ``2 R``: a terminal position this far from every side of ``fb`` is viable, m.
+
+    Viability (arrived at a stage, or a terminal turning circle inside) is checked on the mean
+    track (track 0), as the feasibility.
 
     Returns
     -------
@@ -265,12 +277,35 @@ def search(  # pragma: no cover - compiled
                     cso[k, a] = iw[k] * osum
                 cs[k, a] = csg[k, a] + cso[k, a]
             if k + 1 == H:
-                # leaf level: no need to order, just take the best child
+                # leaf level: no need to order, just take the best viable child (the mean track has arrived
+                # at some stage, or its terminal pose is far from every side or one of its turning circles fits)
+                px = pos[k + 1, 0, 0]
+                py = pos[k + 1, 0, 1]
+                arrived = False
+                for j in range(1, H + 1):
+                    arrived = arrived or dist[j, 0] <= radius
+                every = arrived or (
+                    px - fb[0] >= vfar and fb[1] - px >= vfar and py - fb[2] >= vfar and fb[3] - py >= vfar
+                )
                 for a in range(n_a):
                     c = cs[k, a]
                     if c == np.inf:
                         continue
-                    leaves += 1
+                    leaves += 1  # (evaluated, viable or not: the count of the specialised searches)
+                    if not every:
+                        hc = trig[0, 0] * cos_a[a] - trig[0, 1] * sin_a[a]
+                        hs = trig[0, 1] * cos_a[a] + trig[0, 0] * sin_a[a]
+                        mx = px + vh * hc
+                        my = py + vh * hs
+                        lx = mx - va * hs
+                        ly = my + va * hc
+                        rx = mx + va * hs
+                        ry = my - va * hc
+                        if not (
+                            (lx >= vb[0] and lx <= vb[1] and ly >= vb[2] and ly <= vb[3])
+                            or (rx >= vb[0] and rx <= vb[1] and ry >= vb[2] and ry <= vb[3])
+                        ):
+                            continue
                     newcost = cum[k] + c
                     if newcost < best:
                         best = newcost

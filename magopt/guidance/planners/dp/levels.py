@@ -20,7 +20,7 @@ import numba
 import numpy as np
 
 from magopt.guidance.metrics import metric_kernel, metric_order_kernel
-from magopt.guidance.planners.dp.fast import _C, _CG, _CO, _CUM, _D, _F, _I, _S, _X, _Y, GOAL_ONLY, Result
+from magopt.guidance.planners.dp.fast import _AR, _C, _CG, _CO, _CUM, _D, _F, _I, _S, _X, _Y, GOAL_ONLY, Result
 from magopt.guidance.planners.steering import write_rollout
 from magopt.maps._bicubic import cell_derivatives, locate
 
@@ -40,7 +40,8 @@ def _level_body(  # pragma: no cover - compiled
     # the exhaustive tree level by level (same arithmetic, same order and ties as _body's full search);
     # lvl (2, NODE_COLUMNS, n_a^(H - 1)) holds two levels, a node q's children are q * n_a + a
     numba.literally(mid)
-    ca, sa, acts, speed, dt, ell, tiny, eps, delta2, smooth, center, scale, gw, iw, _, _, _, arrival, radius = par
+    (ca, sa, acts, speed, dt, ell, tiny, eps, delta2, smooth, center, scale, gw, iw, _, _, _, arrival, radius,
+     vb, vh, va, vfar) = par
     rad = radius if arrival else -np.inf  # r = -inf: a = 1 everywhere (no arrival), no flag in the loop
     bx, by, x_lut, y_lut, inv_w, capped, coef = tab
     iwx = inv_w[0]
@@ -57,6 +58,7 @@ def _level_body(  # pragma: no cover - compiled
     lvl[0, _CUM, 0] = 0.0
     lvl[0, _CG, 0] = 0.0
     lvl[0, _CO, 0] = 0.0
+    lvl[0, _AR, 0] = 0.0
     best = np.inf
     best_g = np.inf
     best_o = np.inf
@@ -109,22 +111,45 @@ def _level_body(  # pragma: no cover - compiled
             gd0 = hy * hy
             ck = lvl[cur, _C, p]
             sk = lvl[cur, _S, p]
-            abest = 0
+            abest = -1
             kbest = -np.inf
+            # terminal viability of the leaves (fast._body): arrived (here or before), far from every side,
+            # else per child
+            arrived = lvl[cur, _AR, p] > 0.0 or dnew <= radius
+            every = inner or arrived or (
+                px - fb[0] >= vfar and fb[1] - px >= vfar and py - fb[2] >= vfar and fb[3] - py >= vfar
+            )
+            keyed = mid != GOAL_ONLY and wk > 0.0
             for a in range(n_a):
                 c = ck * ca[a] - sk * sa[a]
                 s = sk * ca[a] + ck * sa[a]
                 m = np.nan
                 obs = 0.0
+                if not every:
+                    mx = px + vh * c
+                    my = py + vh * s
+                    lx = mx - va * s
+                    ly = my + va * c
+                    rx = mx + va * s
+                    ry = my - va * c
+                    if not (
+                        (lx >= vb[0] and lx <= vb[1] and ly >= vb[2] and ly <= vb[3])
+                        or (rx >= vb[0] and rx <= vb[1] and ry >= vb[2] and ry <= vb[3])
+                    ):
+                        continue
+                if not inner and not keyed:
+                    # (inside the goal disk the leaves tie: the first viable, as the general kernel)
+                    abest = a
+                    break
                 if mid != GOAL_ONLY:
                     r0 = ell * (hxx * c + hxy * s)
                     r1 = ell * (hxy * c + hyy * s)
                     if inner:
                         m = metric_kernel(ga0 + r0 * r0, gb0 + r0 * r1, gd0 + r1 * r1, mid, eps, delta2, smooth)
                         obs = wk * math.tanh((m - center) / scale)
-                    elif wk > 0.0:  # (inside the goal disk the leaves tie: the first, as the general kernel)
+                    else:
                         key = metric_order_kernel(ga0 + r0 * r0, gb0 + r0 * r1, gd0 + r1 * r1, mid, eps, delta2, smooth)
-                        if key > kbest:
+                        if key > kbest or abest < 0:
                             kbest = key
                             abest = a
                 if inner:
@@ -137,11 +162,15 @@ def _level_body(  # pragma: no cover - compiled
                     lvl[nxt, _CUM, q] = cum + (gterm + obs)
                     lvl[nxt, _CG, q] = lvl[cur, _CG, p] + gterm
                     lvl[nxt, _CO, q] = lvl[cur, _CO, p] + obs
+                    lvl[nxt, _AR, q] = 1.0 if arrived else 0.0
                     if k == 0:
                         first[a] = m
             if inner:
                 continue
-            # leaf level: the best sibling by the order key, its metric once
+            # leaf level: the best viable sibling by the order key, its metric once
+            leaves += n_a
+            if abest < 0:
+                continue
             m = np.nan
             obs = 0.0
             if mid != GOAL_ONLY:
@@ -151,7 +180,6 @@ def _level_body(  # pragma: no cover - compiled
                 r1 = ell * (hxy * c + hyy * s)
                 m = metric_kernel(ga0 + r0 * r0, gb0 + r0 * r1, gd0 + r1 * r1, mid, eps, delta2, smooth)
                 obs = wk * math.tanh((m - center) / scale)
-            leaves += n_a
             newcost = cum + gterm + obs
             if newcost < best:
                 best = newcost

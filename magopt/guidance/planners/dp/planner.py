@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from magopt import _validate
 from magopt.errors import InvalidInputError, WorkBudgetError
 from magopt.estimation.belief import Belief, ParticleBelief, as_belief
-from magopt.guidance import metrics
+from magopt.guidance import metrics, numpy_cost
 from magopt.guidance.normalization import distance_smoothing
 from magopt.guidance.planners import steering
 from magopt.guidance.planners.base import Plan, Planner, PlanStatus
@@ -23,8 +23,10 @@ from magopt.guidance.planners.dp.kernel import search as _search
 from magopt.guidance.problem import GuidanceProblem
 from magopt.rng import RngLike, as_generator
 
-__all__ = ["BELIEF_MODES", "DEFAULT_MAX_LEAVES", "SEARCHES", "DPPlanner"]
+__all__ = ["BELIEF_MODES", "DEFAULT_ACTIONS_DEG", "DEFAULT_MAX_LEAVES", "SEARCHES", "DPPlanner"]
 
+#: The default yaw rates of :class:`DPPlanner`, deg/s (the paper's).
+DEFAULT_ACTIONS_DEG: tuple[float, ...] = (-45.0, -22.0, 0.0, 22.0, 45.0)
 #: Allowed ``search`` values.
 SEARCHES: tuple[str, ...] = ("auto", "full", "pruned")
 #: Allowed ``belief_mode`` values.
@@ -98,7 +100,7 @@ class DPPlanner(Planner):
     def __init__(
         self,
         problem: GuidanceProblem,
-        actions_deg: Sequence[float] = (-45.0, -22.0, 0.0, 22.0, 45.0),
+        actions_deg: Sequence[float] = DEFAULT_ACTIONS_DEG,
         search: str = "auto",
         belief_mode: str = "mean",
         samples: int = 16,
@@ -307,6 +309,7 @@ class DPPlanner(Planner):
             bool(pruned), rem, bool(prob.squashed), local,
             bool(fisher), 1.0 / float(prob.sigma) ** 2, 1.0 / float(nz.prior_std) ** 2,
             hfac, float(g2max), bool(prob.arrival), float(prob.goal_radius),  # type: ignore[arg-type]
+            *numpy_cost.viability_constants(prob),
         )
         idx, best, bg, bo, nodes, leaves = res
         return np.asarray(idx), float(best), float(bg), float(bo), int(nodes), int(leaves)
@@ -354,6 +357,7 @@ class DPPlanner(Planner):
                 np.ascontiguousarray(gw, dtype=float), np.ascontiguousarray(iw, dtype=float), gsuf,
                 bool(np.all(gw[1:] == gw[-1])), float(prob.w_obs),
                 bool(prob.arrival), float(prob.goal_radius),  # type: ignore[arg-type]
+                *numpy_cost.viability_constants(prob),
             )
             out_idx = np.zeros(H, dtype=np.int64)
             out_states = np.zeros((H + 1, 3))

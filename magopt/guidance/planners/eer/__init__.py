@@ -105,7 +105,7 @@ The cost and its normalisation
 of the whole yaw-rate sequence (all arcs, ``horizon`` steps) rolled out from
 the belief mean: the same function, on the same states, as DP's and the NLP's,
 so ``W_goal`` (and whatever cost-to-go the problem defines) means the same
-for the three planners; the margin is the problem's
+for the three planners; the margin (and the terminal viability) is the problem's
 :meth:`~magopt.guidance.problem.GuidanceProblem.feasible` of that path.
 
 *Information term.* With ``problem.normalize`` (the default), the EER of arc

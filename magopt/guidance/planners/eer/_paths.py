@@ -1,7 +1,8 @@
 """Compiled mean paths of the EER planner: the mean pose rolled out along a prefix and every arc, scored.
 
 :func:`mean_paths` rolls the mean pose out and scores the paths (the problem's margin and goal
-term, arrived stages included) in one pass; :func:`paths_feasible` is the margin test alone.
+term, arrived stages included) in one pass; :func:`paths_feasible` is the feasibility test alone
+(the margin, the map's masks and the terminal viability of :func:`magopt.guidance.numpy_cost.viable`).
 """
 
 from __future__ import annotations
@@ -14,8 +15,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from magopt.guidance.normalization import distance_smoothing
+from magopt.guidance.numpy_cost import viability_constants
 from magopt.maps._cells import in_valid_cell
-from magopt.maps.grid import MagneticMap
 
 if TYPE_CHECKING:
     from magopt.guidance.problem import GuidanceProblem
@@ -31,59 +32,95 @@ _B = NDArray[np.bool_]
 def _path_inside(  # pragma: no cover - compiled
     st: _F, b: int, x0: float, x1: float, y0: float, y1: float,
     x: _F, y: _F, x_lut: _I, y_lut: _I, inv_w: _F, capped: _I, cell_valid: _B, masked: bool,
+    via: _F, goal: _F, smooth: float, radius: float,
 ) -> bool:
-    for t in range(1, st.shape[1]):
+    n = st.shape[1]
+    arrived = False
+    for t in range(1, n):
         px = st[b, t, 0]
         py = st[b, t, 1]
         if not (px >= x0 and px <= x1 and py >= y0 and py <= y1) or not in_valid_cell(
             x, y, x_lut, y_lut, inv_w, capped, cell_valid, masked, px, py
         ):
             return False
-    return True
+        ex = px - goal[0]
+        ey = py - goal[1]
+        arrived = arrived or math.sqrt(ex * ex + ey * ey + smooth) <= radius
+    # terminal viability (numpy_cost.viable_paths; via = viability_constants: box, h, A, far): arrived at a stage,
+    # or the last position far from every side, or a turning circle's centre in the box (without a turn rate
+    # far = -inf passes every path)
+    px = st[b, n - 1, 0]
+    py = st[b, n - 1, 1]
+    if arrived or (px - x0 >= via[6] and x1 - px >= via[6] and py - y0 >= via[6] and y1 - py >= via[6]):
+        return True
+    c = math.cos(st[b, n - 1, 2])
+    s = math.sin(st[b, n - 1, 2])
+    mx = px + via[4] * c
+    my = py + via[4] * s
+    for sign in (1.0, -1.0):
+        cx = mx - sign * via[5] * s
+        cy = my + sign * via[5] * c
+        if cx >= via[0] and cx <= via[1] and cy >= via[2] and cy <= via[3]:
+            return True
+    return False
+
+
+def _via(problem: GuidanceProblem) -> _F:
+    """:func:`~magopt.guidance.numpy_cost.viability_constants` as one array ``[box (4), h, A, far]``."""
+    box, h, across, far = viability_constants(problem)
+    return np.array([*box.tolist(), h, across, far])
 
 
 @numba.njit(cache=True, nogil=True)
 def _paths_feasible(  # pragma: no cover - compiled
     st: _F, x0: float, x1: float, y0: float, y1: float,
     x: _F, y: _F, x_lut: _I, y_lut: _I, inv_w: _F, capped: _I, cell_valid: _B, masked: bool,
+    via: _F, goal: _F, smooth: float, radius: float,
 ) -> _B:
     out = np.empty(st.shape[0], np.bool_)
     for b in range(st.shape[0]):
-        out[b] = _path_inside(st, b, x0, x1, y0, y1, x, y, x_lut, y_lut, inv_w, capped, cell_valid, masked)
+        out[b] = _path_inside(st, b, x0, x1, y0, y1, x, y, x_lut, y_lut, inv_w, capped, cell_valid, masked,
+                              via, goal, smooth, radius)
     return out
 
 
-def paths_feasible(m: MagneticMap, inner: tuple[tuple[float, float], tuple[float, float]], paths: _F) -> _B:
+def paths_feasible(problem: GuidanceProblem, paths: _F, goal: _F | None = None) -> _B:
     """:meth:`~magopt.guidance.problem.GuidanceProblem.feasible` of paths, compiled.
 
-    Every position after the start inside the margin's bounds ``inner`` and
-    :func:`~magopt.maps._cells.in_valid_cell` (``MagneticMap.contains`` for one point).
+    Every position after the start inside the margin's bounds
+    (:attr:`~magopt.guidance.problem.GuidanceProblem.inner_bounds`) and
+    :func:`~magopt.maps._cells.in_valid_cell` (``MagneticMap.contains`` for one point),
+    and the last pose viable (:func:`~magopt.guidance.numpy_cost.viable`).
 
     Parameters
     ----------
-    m : MagneticMap
-        The map.
-    inner : ((float, float), (float, float))
-        :attr:`~magopt.guidance.problem.GuidanceProblem.inner_bounds`, metres.
+    problem : GuidanceProblem
+        The map, margin, goal radius and turn rate.
     paths : ndarray, shape (B, n + 1, 3)
         Paths (m, m, rad).
+    goal : ndarray, shape (2,), optional
+        Goal override, metres.
 
     Returns
     -------
     ndarray of bool, shape (B,)
         ``True`` where feasible.
     """
-    (x0, x1), (y0, y1) = inner
+    (x0, x1), (y0, y1) = problem.inner_bounds
     st = np.ascontiguousarray(paths, dtype=np.float64)
-    return cast(NDArray[np.bool_], _paths_feasible(st, float(x0), float(x1), float(y0), float(y1),
-                                                   *m.cell_lookup.arrays))
+    ell = float(problem.normalization.step_length)
+    return cast(NDArray[np.bool_], _paths_feasible(
+        st, float(x0), float(x1), float(y0), float(y1), *problem.map.cell_lookup.arrays, _via(problem),
+        np.ascontiguousarray(problem.goal_for(goal)), float(distance_smoothing(ell)),
+        float(problem.goal_radius),  # type: ignore[arg-type]
+    ))
 
 
 @numba.njit(cache=True, nogil=True)
 def _mean_paths(  # pragma: no cover - compiled
     pose: _F, prefix: _F, om: _F, speed: float, dt: float, goal: _F, gw: _F, normalize: bool, ell: float,
     smooth: float, arrival: bool, radius: float, x0: float, x1: float, y0: float, y1: float,
-    x: _F, y: _F, x_lut: _I, y_lut: _I, inv_w: _F, capped: _I, cell_valid: _B, masked: bool,
+    x: _F, y: _F, x_lut: _I, y_lut: _I, inv_w: _F, capped: _I, cell_valid: _B, masked: bool, via: _F,
 ) -> tuple[_F, _B, _F]:
     na, m = om.shape
     k = prefix.shape[0]
@@ -101,7 +138,8 @@ def _mean_paths(  # pragma: no cover - compiled
             py = py + speed * math.sin(th) * dt
             th = th + w * dt
             st[a, j + 1, 0], st[a, j + 1, 1], st[a, j + 1, 2] = px, py, th
-        feas[a] = _path_inside(st, a, x0, x1, y0, y1, x, y, x_lut, y_lut, inv_w, capped, cell_valid, masked)
+        feas[a] = _path_inside(st, a, x0, x1, y0, y1, x, y, x_lut, y_lut, inv_w, capped, cell_valid, masked,
+                               via, goal, smooth, radius)
         # numpy_cost.goal_cost: sum_j gw[j] G_j (the smoothed distance's decrease per step length, or raw),
         # less gw[j] (1 - a_j) for the stages inside the goal disk (arrival_weight)
         acc = 0.0
@@ -159,7 +197,7 @@ def mean_paths(
     paths : ndarray, shape (A, k + m + 1, 3)
         The paths (m, m, rad).
     feasible : ndarray of bool, shape (A,)
-        Whether each keeps the margin.
+        Whether each is feasible (the margin, and a viable last pose).
     goal_cost : ndarray, shape (A,)
         The weighted goal terms.
     """
@@ -172,6 +210,6 @@ def mean_paths(
         np.ascontiguousarray(goal, dtype=np.float64), np.ascontiguousarray(goal_w, dtype=np.float64),
         bool(problem.normalize), ell, float(distance_smoothing(ell)), bool(problem.arrival),
         float(problem.goal_radius), float(x0), float(x1), float(y0), float(y1),  # type: ignore[arg-type]
-        *problem.map.cell_lookup.arrays,
+        *problem.map.cell_lookup.arrays, _via(problem),
     )
     return st, feas, cost

@@ -18,7 +18,13 @@ measured from the planning position in step lengths ``l = V dt``
 with ``|phi_k| <= max_rate * dt``, optionally ``|phi_k - phi_{k-1}| <=
 max_rate_change * dt`` (the first against the previous plan's first turn),
 and the positions inside :attr:`GuidanceProblem.inner_bounds` (the map less
-its margin of at least one cell). The objective is the problem's horizon cost.
+its margin of at least one cell). With
+:attr:`GuidanceProblem.turn_rate` (terminal viability) the centre of one of
+the last pose's turning circles must lie in those bounds less the circle's
+radius: the side the start favours, none when the start's path arrives (a
+solution that ends neither arrived nor viable has an infinite
+:meth:`GuidanceProblem.path_cost` and loses to the seed or a fallback), and
+a shifted warm start continues on its turning circle. The objective is the problem's horizon cost.
 The NLP is built once, at construction, with the start pose, the goal and
 the local map as parameters; each :meth:`NLPPlanner.plan` only sets
 parameters and the initial guess.

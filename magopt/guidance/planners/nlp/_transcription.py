@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from magopt._signals import honour_interrupts
+from magopt.guidance import numpy_cost
 from magopt.guidance.planners.nlp._call import BufferedCall
 from magopt.guidance.planners.nlp._compiled import compiled_library
 from magopt.guidance.planners.nlp._objective import sx_cost
@@ -153,6 +154,18 @@ class Transcription:
             if H > 1:
                 g.append(phi[1:] - phi[:-1])
         self.n_dyn = 3 * H
+        # terminal viability (GuidanceProblem.turn_rate): the centres of the two turning circles of the last
+        # pose, in NLP coordinates; :meth:`context` bounds the side its start favours and relaxes the other
+        self.n_via = int(sum(int(gi.numel()) for gi in g))
+        self._via: tuple[float, float] | None = None
+        if problem.turn_rate is not None:
+            _, across, radius = numpy_cost._circle_offsets(float(problem.turn_rate), float(problem.vehicle.dt), ell)
+            self._via = (across / ell, radius / ell)
+            xe, ye, te = Xi[0, H - 1], Xi[1, H - 1], Xi[2, H - 1]
+            ce, se = ca.cos(te), ca.sin(te)
+            a_ = self._via[0]
+            g.append(ca.vertcat(xe + 0.5 * ce - a_ * se, ye + 0.5 * se + a_ * ce,
+                                xe + 0.5 * ce + a_ * se, ye + 0.5 * se - a_ * ce))
         self.nlp = {"x": ca.vertcat(phi, ca.vec(Xi)), "p": params, "f": cost, "g": ca.vertcat(*g)}
         self.n_g = int(self.nlp["g"].numel())
         tab = problem.map.table
@@ -274,12 +287,54 @@ class Transcription:
         lbg = np.zeros(self.n_g)
         ubg = np.zeros(self.n_g)
         if self.dphi_max is not None:
-            lbg[self.n_dyn :] = -self.dphi_max
-            ubg[self.n_dyn :] = self.dphi_max
+            lbg[self.n_dyn : self.n_via] = -self.dphi_max
+            ubg[self.n_dyn : self.n_via] = self.dphi_max
             if phi_prev is None:
                 lbg[self.n_dyn] = -np.inf
                 ubg[self.n_dyn] = np.inf
+        self._viability_bounds(lbg, ubg, pose, goal, lo, hi, w0)
         return Context(p, lbx, ubx, lbg, ubg, win_lo, win_hi, first)
+
+    def _viability_bounds(
+        self, lbg: NDArray[np.float64], ubg: NDArray[np.float64], pose: NDArray[np.float64],
+        goal: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+        w0: NDArray[np.float64] | None,
+    ) -> None:
+        """Bound the turning-circle centre of the side the start ``w0`` favours (in place; the other side free).
+
+        The start's last pose picks the side whose circle has the larger slack in the box
+        (:func:`magopt.guidance.numpy_cost.turn_circles`); both sides stay free when the start's
+        path has arrived (a stage in the goal disk: the mission may end there) or no circle fits
+        the box. A solution that ends neither arrived nor viable is then infeasible under
+        :meth:`GuidanceProblem.path_cost`
+        and loses to the planner's seed.
+        """
+        if self._via is None:
+            return
+        H = self.H
+        ell = self.ell
+        r = self._via[1]
+        blo = lo + r
+        bhi = hi - r
+        n = self.n_via
+        lbg[n:] = -np.inf
+        ubg[n:] = np.inf
+        if w0 is None:
+            w0 = self.guess(pose, np.zeros(H))
+        X = w0[H:].reshape(3, H, order="F")
+        d = np.hypot(pose[0] + ell * X[0] - goal[0], pose[1] + ell * X[1] - goal[1])
+        if np.any(d <= float(self.problem.goal_radius)) or np.any(blo > bhi):  # type: ignore[arg-type]
+            return
+        a_ = self._via[0]
+        c, s_ = math.cos(X[2, H - 1]), math.sin(X[2, H - 1])
+        mx, my = X[0, H - 1] + 0.5 * c, X[1, H - 1] + 0.5 * s_
+        slack = []
+        for sign in (1.0, -1.0):
+            cx, cy = mx - sign * a_ * s_, my + sign * a_ * c
+            slack.append(min(cx - blo[0], bhi[0] - cx, cy - blo[1], bhi[1] - cy))
+        k = n if slack[0] >= slack[1] else n + 2
+        lbg[k : k + 2] = blo
+        ubg[k : k + 2] = bhi
 
     def _inner(self, o: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Return the problem's inner bounds in NLP coordinates from origin ``o``: ``(lo, hi)``, shape (2,) each."""
@@ -411,7 +466,9 @@ class Transcription:
         lam_x = np.concatenate([sh(s.lam_x[:H]), sh_cols(s.lam_x[H:], 3)])
         lam_g = sh_cols(s.lam_g[: self.n_dyn], 3)
         if self.dphi_max is not None:
-            lam_g = np.concatenate([lam_g, sh(s.lam_g[self.n_dyn :])])
+            lam_g = np.concatenate([lam_g, sh(s.lam_g[self.n_dyn : self.n_via])])
+        if self._via is not None:
+            lam_g = np.concatenate([lam_g, np.zeros(4)])  # the side may change: no multipliers
         return phi, lam_x, lam_g
 
     def pin_kink(
@@ -501,3 +558,4 @@ class Transcription:
             f = math.nan
         wall = time.perf_counter() - t0
         return Solve(w[: self.H].copy(), w, lam_x, lam_g, status, iters, f, wall)
+

@@ -28,6 +28,7 @@ from magopt.errors import InvalidInputError
 from magopt.estimation.belief import Belief, ParticleBelief, as_belief
 from magopt.guidance.planners.base import Plan, Planner, PlanStatus
 from magopt.guidance.planners.nlp._transcription import Context, Solve, Transcription
+from magopt.guidance.planners.nlp._viability import continued
 from magopt.guidance.planners.nlp.options import (
     BACKENDS,
     DEFAULT_TURNS,
@@ -332,7 +333,7 @@ class NLPPlanner(Planner):
     def _shifted_last(self, pose: NDArray[np.float64], goal: NDArray[np.float64]) -> _Candidate | None:
         if self._last is None:
             return None
-        om = np.concatenate([self._last[1:], self._last[-1:]])
+        om = continued(self.problem, pose, self._last[1:], self._last[-1], goal, math.radians(self.max_rate_deg))
         return self._candidate(pose, om, goal, "shift")
 
     def _solve_pinned(
@@ -440,7 +441,9 @@ class NLPPlanner(Planner):
         guess = _Candidate(om[k], states[k], float(costs[k]), {n: float(v[k]) for n, v in terms.items()}, "guess")
         if self._warm is None:
             return [(om[k] * dt, None, None)], guess, None, None
-        return [tr.shift(self._warm)], guess, None, guess
+        phi, lam_x, lam_g = tr.shift(self._warm)
+        phi = continued(self.problem, pose, phi[:-1] / dt, float(phi[-1]) / dt, goal, tr.phi_max / dt) * dt
+        return [(phi, lam_x, lam_g)], guess, None, guess
 
     def _fallback(
         self, pose: NDArray[np.float64], goal: NDArray[np.float64], seed: _Candidate | None, have_dp: bool
@@ -495,7 +498,8 @@ class NLPPlanner(Planner):
             raise InvalidInputError(f"belief must be a Belief or a finite pose [x, y, theta], got {belief!r}")
         tr = self._tr
         phi_prev = None if self._last is None else float(self._last[0] * veh.dt)
-        ctx = None if tr.windowed else tr.context(pose, g, phi_prev)
+        # per start when windowed (windows around it) or with terminal viability (the side it favours)
+        ctx = None if (tr.windowed or prob.turn_rate is not None) else tr.context(pose, g, phi_prev)
 
         starts, seed, dp_plan, backup = self._starts(pose, g)
         warm = starts[0][1] is not None
