@@ -216,6 +216,8 @@ def test_scenario_sets_the_turn_rate() -> None:
         math.radians(30.0))
     assert Scenario.from_map("lab", actions_deg=(0.0,), **on).problem().turn_rate is None
     assert Scenario.from_map("lab", dt=5.0, **on).problem().turn_rate == pytest.approx(math.pi / 5.0)
+    with pytest.raises(InvalidInputError, match="viability"):
+        Scenario.from_map("lab", viability="yes")
 
 
 def test_a_non_viable_nlp_solution_loses_to_the_seed(monkeypatch: pytest.MonkeyPatch) -> None:
