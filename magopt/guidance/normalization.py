@@ -19,8 +19,10 @@ step of progress per unit weight, and at ``W_obs = 1.5`` gave a 24 % lower
 mean covariance trace over a common window than ``W_obs = 0`` with the goal
 reached in 98 % of 50 runs (with the goal term then in use, ``"progress"``).
 Longer horizons made circling pay again with that goal term; the default
-``goal_term="cost_to_go"`` prices the rest of the way and arrives at every
-horizon measured (:mod:`magopt.guidance.numpy_cost`).
+``goal_term="cost_to_go"`` prices the rest of the way and ends the mission at
+the goal disk (:func:`arrival_weight`), and arrives at every horizon measured
+(DP up to 8 steps, the NLP up to 30, every built-in map;
+:mod:`magopt.guidance.numpy_cost`).
 
 Examples
 --------
