@@ -92,17 +92,16 @@ def sx_cost(problem: GuidanceProblem, fields: Sequence[LocalField], S: Any, goal
         funcs[f.shape] = fn
         return fn
 
-    def dist(j: int) -> Any:
-        return ca.sqrt((S[0, j] - goal[0]) ** 2 + (S[1, j] - goal[1]) ** 2 + 1e-12)
-
+    # the smoothed distance of every stage once (SX does not merge repeated subexpressions)
+    dist = [ca.sqrt((S[0, j] - goal[0]) ** 2 + (S[1, j] - goal[1]) ** 2 + 1e-12) for j in range(n1)]
     gw, iw = problem.stage_weights(h)
     # "still travelling" weights (numpy_cost): clip((d - r) / l, 0, 1), here in step lengths
     radius = float(problem.goal_radius) / ell  # type: ignore[arg-type]
-    travel = [ca.fmin(ca.fmax(dist(j) - radius, 0.0), 1.0) if problem.arrival else 1.0 for j in range(n1)]
+    travel = [ca.fmin(ca.fmax(d - radius, 0.0), 1.0) if problem.arrival else 1.0 for d in dist]
     cost: Any = 0
     for j in range(1, n1):
         if problem.normalize:
-            gt = dist(j) - dist(j - 1)
+            gt = dist[j] - dist[j - 1]
             if problem.arrival:
                 gt = gt - (1.0 - travel[j])
             cost = cost + float(gw[j - 1]) * gt
