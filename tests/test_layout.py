@@ -24,6 +24,7 @@ RANKS = {
     "magopt._atomic": 0,
     "magopt._signals": 0,
     "magopt._resources": 0,
+    "magopt._aot": 0,
     "magopt.maps": 1,
     "magopt.estimation": 2,
     "magopt.guidance": 3,

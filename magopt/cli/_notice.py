@@ -1,6 +1,7 @@
 """The one-line "compiling kernels (first run only)" notice of the ``magopt`` command.
 
-magopt's numba kernels are compiled on their first call and cached on disk (``cache=True``
+The kernels of a default run are compiled ahead of time at install (:mod:`magopt._aot`); the
+others are compiled on their first call and cached on disk (``cache=True``
 on every kernel: next to the installed package when its folder is writable, otherwise in
 numba's user-wide cache folder, or under ``NUMBA_CACHE_DIR`` when that is set). A cached
 kernel is loaded, not compiled; numba fires its ``numba:compile`` event only on a cache

@@ -32,15 +32,18 @@ thousands of times per mission.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from magopt import _aot
 from magopt.maps._bicubic import cell_value, in_valid_cell, value_point
 from magopt.maps._cells import locate, locate_lut, locate_search
-from magopt.maps.grid import MagneticMap
+
+if TYPE_CHECKING:
+    from magopt.maps.grid import MagneticMap
 
 __all__ = ["KernelData", "heading_trig", "move_weigh_kernel", "predict_kernel"]
 
@@ -518,3 +521,13 @@ def move_weigh_kernel(  # pragma: no cover - compiled
         lw_out[k] = val
         possible += val > -np.inf
     return alive, floored, possible
+
+
+_F1, _F2 = _aot.array("float64", 1), _aot.array("float64", 2)
+_aot.export(move_weigh_kernel, "move_weigh_kernel", (
+    numba.boolean, _F2, _F2, _F2, numba.float64, numba.float64, numba.float64, numba.float64, _F1, _F2, _F2, _F1,
+    numba.boolean, _F1, numba.float64, numba.float64, numba.int64, _F2, _F2, numba.float64, numba.float64, _F2,
+    numba.float64, numba.boolean, _aot.array("float64", 1, readonly=True), _aot.array("int64", 1, readonly=True),
+    _aot.array("bool", 2, readonly=True), _aot.array("float64", 4, readonly=True),
+    _aot.array("float64", 4, readonly=True), _aot.array("float64", 4, readonly=True),
+))

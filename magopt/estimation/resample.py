@@ -20,7 +20,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from magopt import _validate
+from magopt import _aot, _validate
 from magopt.errors import InvalidInputError
 from magopt.rng import as_generator
 
@@ -390,3 +390,10 @@ def resample_step_kernel(  # pragma: no cover - compiled
     moments[10] = cyt
     moments[11] = ctt
     return 1 if resampled else 0
+
+
+_aot.export(resample_step_kernel, "resample_step_kernel", (
+    _aot.array("float64", 2), _aot.array("float64", 2), _aot.array("float64", 1), numba.float64, numba.float64,
+    _aot.array("float64", 2), _aot.array("float64", 2), _aot.array("float64", 1), _aot.array("float64", 1),
+    _aot.array("float64", 1),
+))

@@ -27,6 +27,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from magopt import _aot
 from magopt.maps._cells import (
     CellLookup,
     in_valid_cell,
@@ -470,3 +471,16 @@ def _kernel(  # pragma: no cover - compiled
             hess[k, 0, 1] = hxy
             hess[k, 1, 0] = hxy
             hess[k, 1, 1] = hyy
+
+
+#: numba types of a table's :attr:`BicubicTable.arrays` (frozen), for ahead-of-time signatures.
+AOT_TABLE = (
+    _aot.array("float64", 1, readonly=True), _aot.array("float64", 1, readonly=True),
+    _aot.array("int64", 1, readonly=True), _aot.array("int64", 1, readonly=True),
+    _aot.array("float64", 1, readonly=True), _aot.array("int64", 1, readonly=True),
+    _aot.array("float64", 4, readonly=True),
+)
+_aot.export(_kernel, "bicubic_kernel", (
+    *AOT_TABLE, _aot.array("float64", 1), _aot.array("float64", 1), numba.int64,
+    _aot.array("float64", 1), _aot.array("float64", 2), _aot.array("float64", 3),
+))

@@ -92,9 +92,10 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from magopt.guidance.metrics import metric_kernel, metric_order_kernel
+from magopt import _aot
+from magopt.guidance.metrics import metric_id, metric_kernel, metric_order_kernel
 from magopt.guidance.planners.steering import write_rollout
-from magopt.maps._bicubic import cell_derivatives, locate
+from magopt.maps._bicubic import AOT_TABLE, cell_derivatives, locate
 
 __all__ = ["FULL", "GOAL_ONLY", "NODE_COLUMNS", "PRUNED", "Result"]
 
@@ -490,3 +491,18 @@ def _pruned_goal(  # pragma: no cover - compiled
 FULL = (_full_inv_det, _full_neg_logdet, _full_trace_inv, _full_min_eig, _full_goal)
 #: Branch-and-bound searches by :func:`~magopt.guidance.metrics.metric_id`, then :data:`GOAL_ONLY`.
 PRUNED = (_pruned_inv_det, _pruned_neg_logdet, _pruned_trace_inv, _pruned_min_eig, _pruned_goal)
+
+_F1, _F2, _F3 = (_aot.array("float64", n) for n in (1, 2, 3))
+_I1, _I2 = _aot.array("int64", 1), _aot.array("int64", 2)
+_f8, _b1 = numba.float64, numba.boolean
+#: the argument types of every search (tab, fb, gb, pose, goal, par, local, work; see above), compiled ahead of time
+_AOT_ARGS = (
+    numba.types.Tuple(AOT_TABLE), _F1, _F1, _F1, _F1,
+    numba.types.Tuple((_F1, _F1, _F1, *(_f8,) * 9, _F1, _F1, _F1, _b1, _f8, _b1, _f8, _F1, _f8, _f8, _f8)),
+    _F3, numba.types.Tuple((_F2, _F3, _I2, _I1, _I1, _I1, _F2)),
+)
+# each search is _body(*args, metric id, pruned), compiled into the extension once per export (about 4 s of
+# build each): the default metric and the goal-only search, both ways; the other metrics compile on first use
+for _mid in (metric_id("neg_logdet"), GOAL_ONLY):
+    _aot.export(FULL[_mid], f"dp{FULL[_mid].py_func.__name__}", _AOT_ARGS, via=(_body, (_mid, False)))
+    _aot.export(PRUNED[_mid], f"dp{PRUNED[_mid].py_func.__name__}", _AOT_ARGS, via=(_body, (_mid, True)))
