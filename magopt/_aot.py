@@ -2,7 +2,8 @@
 
 A first run used to spend most of its time compiling numba kernels (about 7 s of a 9 s
 ``magopt run``). The kernels a default closed loop calls from Python (the map evaluation,
-the particle filter's move-and-weigh and resample steps, the pruned DP search) are
+the particle filter's move-and-weigh and resample steps, the DP searches, the EER
+planner's grid-belief and quadrature kernels) are
 therefore compiled once more, ahead of time, when the package is built: ``setup.py``'s
 ``build_ext`` calls :func:`build`, which compiles a thin wrapper around each with
 :mod:`numba.pycc` into the extension module ``magopt._kernels_aot``.
@@ -50,6 +51,11 @@ KERNEL_MODULES = (
     "magopt.estimation._particle_kernels",
     "magopt.estimation.resample",
     "magopt.guidance.planners.dp.fast",
+    "magopt.guidance.planners.eer._grid",
+    "magopt.guidance.planners.eer._model",
+    "magopt.guidance.planners.eer._kernels",
+    "magopt.guidance.planners.eer.quadrature",
+    "magopt.guidance.planners.eer._paths",
 )
 
 _MANIFEST_VERSION = "magopt-aot-1"

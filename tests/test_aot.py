@@ -80,14 +80,16 @@ def test_kernel_modules_import_with_numpy_and_numba_only() -> None:
     out = subprocess.run([sys.executable, "-c", blocker], capture_output=True, text=True, check=True,
                          env=dict(os.environ, MAGOPT_AOT="0")).stdout.split()
     assert {"bicubic_kernel", "move_weigh_kernel", "resample_step_kernel", "dp_pruned_neg_logdet",
-            "dp_full_neg_logdet", "dp_pruned_goal", "dp_full_goal"} == set(out)
+            "dp_full_neg_logdet", "dp_pruned_goal", "dp_full_goal", "eer_occupied_box", "eer_diffuse_units",
+            "eer_quartile_args", "eer_grid_read", "eer_unit_args", "eer_zsums_pass", "eer_close",
+            "eer_hist_entropy", "eer_mean_paths"} == set(out)
 
 
 @needs_aot
-@pytest.mark.parametrize("w_obs", ["1.5", "0"])
-def test_a_default_run_compiles_no_kernel(tmp_path: Path, w_obs: str) -> None:
+@pytest.mark.parametrize(("planner", "w_obs"), [("dp", "1.5"), ("dp", "0"), ("eer", "1.5")])
+def test_a_default_run_compiles_no_kernel(tmp_path: Path, planner: str, w_obs: str) -> None:
     # the exported signatures are the ones a default run calls with: an empty cache compiles nothing
-    proc = _run(["run", "--steps", "4", "--particles", "300", "--w-obs", w_obs], tmp_path)
+    proc = _run(["run", "--planner", planner, "--steps", "4", "--particles", "300", "--w-obs", w_obs], tmp_path)
     assert _compiled(proc) == []
     assert "compiling kernels" not in proc.stderr
 
@@ -99,11 +101,13 @@ def test_without_the_extension_the_same_run_compiles(tmp_path: Path) -> None:
 
 
 @needs_aot
-def test_compiled_ahead_and_just_in_time_give_the_same_run(tmp_path: Path) -> None:
+@pytest.mark.parametrize("planner", ["dp", "eer"])
+def test_compiled_ahead_and_just_in_time_give_the_same_run(tmp_path: Path, planner: str) -> None:
     runs = {}
     for aot in ("1", "0"):
         out = tmp_path / f"run{aot}.json"
-        _run(["run", "--steps", "12", "--particles", "500", "--json", str(out)], tmp_path, MAGOPT_AOT=aot)
+        _run(["run", "--planner", planner, "--steps", "10", "--particles", "500", "--json", str(out)], tmp_path,
+             MAGOPT_AOT=aot)
         runs[aot] = json.loads(out.read_text())
     for key in ("truth", "estimate", "cov_trace", "entropy", "omega"):
         np.testing.assert_array_equal(np.asarray(runs["1"][key]), np.asarray(runs["0"][key]), err_msg=key)

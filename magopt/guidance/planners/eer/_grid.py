@@ -18,6 +18,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from magopt import _aot
+
 __all__ = ["diffuse_units", "gather_units", "kernel_symmetric", "occupied_box", "posterior_weights", "scatter_cells"]
 
 _F = NDArray[np.float64]
@@ -257,3 +259,8 @@ def scatter_cells(shape: tuple[int, int, int], w: _F, jj: _I, ii: _I, kk: _I) ->
         v = w[t]
         out[kk[t], jj[t], ii[t]] = v if v >= 1e-300 else 0.0
     return out
+
+
+_aot.export(occupied_box, "eer_occupied_box", (_aot.array("float64", 3, readonly=True), numba.int64))
+_aot.export(diffuse_units, "eer_diffuse_units", (
+    _aot.array("float64", 3), _aot.array("float64", 1), _aot.array("float64", 1), numba.float64))

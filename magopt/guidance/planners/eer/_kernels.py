@@ -23,13 +23,13 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from magopt import _aot
 from magopt.maps import _bicubic, _cells
 from magopt.maps._bicubic import BicubicTable
 from magopt.maps._cells import CellLookup
-from magopt.maps.grid import MagneticMap
 
-if TYPE_CHECKING:
-    pass
+if TYPE_CHECKING:  # annotations only: this module imports with numpy and numba alone (magopt._aot)
+    from magopt.maps.grid import MagneticMap
 
 __all__ = ["entropy_sums", "map_arrays", "read_grid", "read_units"]
 
@@ -450,3 +450,13 @@ def entropy_sums(e: _F, sacc: _F) -> tuple[_F, _F]:  # pragma: no cover - compil
         tot[a] = ta
         acc[a] = sacc[a] - sa
     return tot, acc
+
+
+_RF1, _RI1 = _aot.array("float64", 1, readonly=True), _aot.array("int64", 1, readonly=True)
+_F1, _F2, _I1 = _aot.array("float64", 1), _aot.array("float64", 2), _aot.array("int64", 1)
+_aot.export(_grid_read, "eer_grid_read", (
+    *_bicubic.AOT_TABLE, _aot.array("float64", 4, readonly=True), _aot.array("float64", 4, readonly=True),
+    numba.boolean, _RF1, _RF1, _RI1, _RI1, _RF1, _RI1, _aot.array("bool", 2, readonly=True), numba.boolean,
+    _F1, _F1, _F2, _F2, _F2, _F2, _F2, _I1, _I1, _I1, numba.float64, numba.float64, numba.float64, numba.boolean,
+    _F2, _F2,
+))

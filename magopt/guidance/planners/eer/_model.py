@@ -21,14 +21,15 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from magopt import _aot
 from magopt.guidance.planners.eer._grid import gather_units, kernel_symmetric
 from magopt.guidance.planners.eer._kernels import read_grid, read_units
 from magopt.guidance.planners.eer._paths import mean_paths
 from magopt.guidance.planners.eer.arcs import Arcs
-from magopt.guidance.problem import GuidanceProblem
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # annotations only: this module imports with numpy and numba alone (magopt._aot)
     from magopt.guidance.planners.eer._nodes import GridNode
+    from magopt.guidance.problem import GuidanceProblem
 
 __all__ = ["EER_SCALE_FLOOR", "Setup", "info_statistics", "lattice_gradients", "lattice_squares", "split_horizon"]
 
@@ -491,3 +492,6 @@ class Setup:
             with np.errstate(over="ignore"):
                 term = np.power(0.5, ez)
         return np.asarray(term, dtype=float), z
+
+
+_aot.export(_quartile_args, "eer_quartile_args", (_aot.array("float64", 2), *(numba.float64,) * 4))

@@ -14,8 +14,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from magopt.guidance.normalization import distance_smoothing
-from magopt.guidance.numpy_cost import viability_constants
+from magopt import _aot
 from magopt.maps._cells import in_valid_cell
 
 if TYPE_CHECKING:
@@ -67,6 +66,8 @@ def _path_inside(  # pragma: no cover - compiled
 
 def _via(problem: GuidanceProblem) -> _F:
     """:func:`~magopt.guidance.numpy_cost.viability_constants` as one array ``[box (4), h, A, far]``."""
+    from magopt.guidance.numpy_cost import viability_constants  # here: the module needs numpy and numba only
+
     box, h, across, far = viability_constants(problem)
     return np.array([*box.tolist(), h, across, far])
 
@@ -106,6 +107,8 @@ def paths_feasible(problem: GuidanceProblem, paths: _F, goal: _F | None = None) 
     ndarray of bool, shape (B,)
         ``True`` where feasible.
     """
+    from magopt.guidance.normalization import distance_smoothing  # here: the module needs numpy and numba only
+
     (x0, x1), (y0, y1) = problem.inner_bounds
     st = np.ascontiguousarray(paths, dtype=np.float64)
     ell = float(problem.normalization.step_length)
@@ -201,6 +204,8 @@ def mean_paths(
     goal_cost : ndarray, shape (A,)
         The weighted goal terms.
     """
+    from magopt.guidance.normalization import distance_smoothing  # here: the module needs numpy and numba only
+
     veh = problem.vehicle
     (x0, x1), (y0, y1) = problem.inner_bounds
     ell = float(problem.normalization.step_length)
@@ -213,3 +218,13 @@ def mean_paths(
         *problem.map.cell_lookup.arrays, _via(problem),
     )
     return st, feas, cost
+
+
+_F1, _f8, _b1 = _aot.array("float64", 1), numba.float64, numba.boolean
+_aot.export(_mean_paths, "eer_mean_paths", (
+    _F1, _F1, _aot.array("float64", 2), _f8, _f8, _F1, _F1, _b1, _f8, _f8, _b1, *(_f8,) * 5,
+    _aot.array("float64", 1, readonly=True), _aot.array("float64", 1, readonly=True),
+    _aot.array("int64", 1, readonly=True), _aot.array("int64", 1, readonly=True),
+    _aot.array("float64", 1, readonly=True), _aot.array("int64", 1, readonly=True),
+    _aot.array("bool", 2, readonly=True), _b1, _F1,
+))

@@ -21,6 +21,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from magopt import _aot
 from magopt import _validate as v
 from magopt.errors import InvalidInputError
 from magopt.guidance.planners.eer._kernels import entropy_sums
@@ -479,3 +480,10 @@ def strata(zg: ZGrid, a: int, k: int) -> list[tuple[float, float]]:
     mz = np.bincount(idx, weights=e * z, minlength=k)
     return [(float(mz[i] / m[i]), float(m[i] / tot)) for i in range(k) if m[i] > 0]
 
+
+_F1, _F2, _F3 = (_aot.array("float64", n) for n in (1, 2, 3))
+_I1, _I2 = _aot.array("int64", 1), _aot.array("int64", 2)
+_aot.export(_unit_args, "eer_unit_args", (_F2, _F1, _F2, numba.float64, numba.float64, numba.int64))
+_aot.export(_zsums_pass, "eer_zsums_pass", (_F2, _I1, numba.int64, numba.int64, _I2, _I2, _F3, _F3, _F2, _F2))
+_aot.export(_close, "eer_close", (_F2, _F1, numba.float64))
+_aot.export(_hist_entropy, "eer_hist_entropy", (_F1, _I1, numba.float64))
