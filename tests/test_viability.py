@@ -242,3 +242,29 @@ def test_a_non_viable_nlp_solution_loses_to_the_seed(monkeypatch: pytest.MonkeyP
         # IPOPT solved, its solution was refused (infinite path cost): the feasible seed is the plan
         kept_seed += plan.status.name == "FALLBACK" and plan.info["ipopt_status"] in SUCCESS_STATUSES
     assert kept_seed >= 1
+
+
+def test_viability_on_the_command_line_and_in_sweeps():
+    import argparse
+
+    from magopt.cli._args import scenario_from_args
+    from magopt.cli.run_cmd import add_run_parser
+    from magopt.cli.sweep_cmd import add_sweep_parser, config_from_args
+    from magopt.experiments.config import SweepConfig
+
+    ap = argparse.ArgumentParser()
+    sub = ap.add_subparsers(dest="command", required=True)
+    add_run_parser(sub)
+    add_sweep_parser(sub)
+    assert scenario_from_args(ap.parse_args(["run"])).problem().turn_rate is None
+    on = scenario_from_args(ap.parse_args(["run", "--viability", "--actions=-20,0,20"]))
+    assert on.problem().turn_rate == pytest.approx(math.radians(20.0))
+    cfg = config_from_args(ap.parse_args(["sweep", "--viability", "--ratios", "0,1.5", "--runs", "2"]))
+    assert cfg.viability is True
+    assert cfg.scenario("lab", 1.5).problem().turn_rate == pytest.approx(math.radians(45.0))
+    assert config_from_args(ap.parse_args(["sweep", "--runs", "2"])).scenario("lab", 1.5).problem().turn_rate is None
+    # off (the default) stays out of the fingerprint, so results written before the field existed resume
+    assert "viability" not in SweepConfig().to_dict()
+    assert SweepConfig.from_json(SweepConfig(viability=True).to_json()).viability is True
+    with pytest.raises(InvalidInputError, match="viability"):
+        SweepConfig(viability=1)  # type: ignore[arg-type]

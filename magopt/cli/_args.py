@@ -94,6 +94,9 @@ def add_problem_arguments(p: argparse.ArgumentParser) -> None:
                    help="magnetometer reading rate, Hz (default: every step)")
     p.add_argument("--sensor-rate-high", type=float, default=None, metavar="HZ",
                    help="faster reading rate where the planner flags high information (adaptive rate), Hz")
+    p.add_argument("--viability", action="store_true",
+                   help="terminal viability: every plan must end in the goal disk or able to circle at the largest "
+                        "yaw rate inside the map (off by default; see Scenario.viability)")
     p.set_defaults(_problem_defaults={a.dest: a.default for a in p._actions if a.dest != "help"})
     # --- end issue 11B
 
@@ -121,6 +124,7 @@ def preset_settings(args: argparse.Namespace) -> dict[str, Any]:
         "horizon": ps.get("horizon"), "particles": ps.get("particles"), "sigma": ps.get("sigma"),
         "speed": ps.get("speed"), "dt": ps.get("dt"), "sigma_xy": ps.get("sigma_xy"), "metric": ps.get("metric"),
         "steps": ps.get("steps"), "sensor_rate": ps.get("sensor_rate"), "sensor_rate_high": ps.get("sensor_rate_high"),
+        "viability": ps.get("viability"),
     }
     if "sigma_theta" in ps:
         flags["sigma_theta"] = math.degrees(ps["sigma_theta"])
@@ -206,4 +210,5 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         sigma_theta=math.radians(args.sigma_theta), p0_std=p0, particles=args.particles, steps=args.steps,
         seed=args.seed, actions_deg=None if args.actions is None else tuple(args.actions),
         sensor_rate=getattr(args, "sensor_rate", None), sensor_rate_high=getattr(args, "sensor_rate_high", None),
+        viability=bool(getattr(args, "viability", False)),
     )

@@ -132,8 +132,8 @@ def _pair(name: str, value: Any, n: int, *, positive: bool = False) -> tuple[flo
     return None if arr is None else tuple(float(x) for x in arr)
 
 
-#: Fields added after results files existed: left out of :meth:`SweepConfig.to_dict` while unset.
-_LATER_FIELDS = frozenset({"sensor_rate", "sensor_rate_high", "fill"})
+#: Fields added after results files existed: left out of :meth:`SweepConfig.to_dict` while at their defaults.
+_LATER_FIELDS = frozenset({"sensor_rate", "sensor_rate_high", "fill", "viability"})
 
 #: Words of the ``fill`` policy for NaN nodes of a map file (:meth:`~magopt.maps.grid.MagneticMap.load`).
 _FILL_WORDS = ("nearest", "mask")
@@ -201,6 +201,9 @@ class SweepConfig:
         Policy for NaN or empty nodes of the map files (``MagneticMap.load``'s ``fill``: copy the
         nearest node, mask them, or set this value in nT); default None refuses such files,
         naming the nodes. Built-in maps have none.
+    viability : bool
+        Terminal viability of every plan (:class:`~magopt.sim.scenario.Scenario`'s
+        ``viability``; default off).
     """
 
     maps: tuple[str, ...] = ("lab",)
@@ -227,6 +230,7 @@ class SweepConfig:
     sensor_rate: float | None = None
     sensor_rate_high: float | None = None
     fill: str | float | None = None
+    viability: bool = False
 
     def __post_init__(self) -> None:
         set_ = functools.partial(object.__setattr__, self)
@@ -284,6 +288,7 @@ class SweepConfig:
             if isinstance(self.fill, str):
                 raise InvalidInputError(f"fill must be None, 'nearest', 'mask' or a number of nT, got {self.fill!r}")
             set_("fill", chk.finite("fill (nT)", self.fill))
+        set_("viability", chk.flag("viability", self.viability))
 
     # ------------------------------------------------------------------ views
     @property
@@ -322,7 +327,7 @@ class SweepConfig:
         d: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if v is None and f.name in _LATER_FIELDS:
+            if f.name in _LATER_FIELDS and v == f.default:
                 continue  # unset: left out so that results written before the field existed keep their fingerprint
             if f.name == "planners":
                 v = [{"name": p.name, "label": p.label, "options": p.kwargs()} for p in v]
@@ -404,5 +409,5 @@ class SweepConfig:
             sigma_theta=math.radians(self.sigma_theta_deg),
             p0_std=None if self.p0_std is None else (*self.p0_std, math.radians(self.p0_std_heading_deg)),
             particles=self.particles, steps=self.steps, seed=self.seed, actions_deg=self.actions_deg,
-            sensor_rate=self.sensor_rate, sensor_rate_high=self.sensor_rate_high,
+            sensor_rate=self.sensor_rate, sensor_rate_high=self.sensor_rate_high, viability=self.viability,
         )
