@@ -134,14 +134,14 @@ def status() -> str:
     Returns
     -------
     str
-        ``"loaded: N kernels"``, or the reason they are not used (not built, stale,
-        disabled by ``MAGOPT_AOT=0``).
+        ``"loaded: N kernels"`` (the kernels in the extension), or the reason they are not
+        used (not built, stale, disabled by ``MAGOPT_AOT=0``).
     """
     ext, reason = _extension()
     if ext is None:
         return reason
-    names = [n for n in _EXPORTS if hasattr(ext, n)]
-    return f"loaded: {len(names)} kernels" if names else "loaded: no kernel registered yet"
+    names = [n for n in dir(ext) if not n.startswith("_") and n != "manifest"]
+    return f"loaded: {len(names)} kernels"
 
 
 @functools.cache

@@ -162,3 +162,12 @@ def test_export_rejects_bad_names() -> None:
         _aot.export(f, "two words", (numba.float64,))
     with pytest.raises(ValueError, match="registered twice"):
         _aot.export(f, "bicubic_kernel", (numba.float64,))
+
+
+def test_version_says_whether_the_extension_is_used() -> None:
+    out = subprocess.run([sys.executable, "-m", "magopt", "--version"], capture_output=True, text=True, check=True,
+                         env=dict(os.environ, MAGOPT_AOT="0")).stdout
+    assert "ahead-of-time kernels: disabled (MAGOPT_AOT=0)" in out
+    if not AOT_OFF:
+        assert "ahead-of-time kernels: loaded: 16 kernels" in subprocess.run(
+            [sys.executable, "-m", "magopt", "--version"], capture_output=True, text=True, check=True).stdout

@@ -28,13 +28,14 @@ _PKG = str(Path(__file__).resolve().parents[1])
 
 
 def _parser() -> argparse.ArgumentParser:
-    from magopt import __version__
+    from magopt import __version__, _aot
     from magopt.cli import bench_cmd, demo_cmd, figures_cmd, map_cmd, plot_cmd, run_cmd, sweep_cmd
 
     ap = argparse.ArgumentParser(
         prog="magopt", description="Information-aware guidance for magnetic-anomaly navigation"
     )
-    ap.add_argument("--version", action="version", version=f"magopt {__version__}")
+    ap.add_argument("--version", action="version",
+                    version=f"magopt {__version__} (ahead-of-time kernels: {_aot.status()})")
     sub = ap.add_subparsers(dest="command", required=True)
     demo_cmd.add_demo_parser(sub)
     run_cmd.add_run_parser(sub)
