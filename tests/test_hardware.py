@@ -16,6 +16,7 @@ import pytest
 from magopt.cli.app import main
 from magopt.errors import InvalidInputError
 from magopt.experiments.config import SweepConfig
+from magopt.guidance.planners import GoalLimitedPlanner
 from magopt.sim.scenario import PRESETS, Scenario, sensor_steps
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,7 +32,11 @@ def test_hardware_preset_has_the_papers_numbers():
     np.testing.assert_allclose(np.diag(sc.p0), [0.01, 0.01, math.radians(2.0) ** 2])
     mag = sc.magnetometer()
     assert (mag.every, mag.fast_every) == (4, 2)  # 0.25 Hz, 0.5 Hz where informative, at 1 s steps
-    assert sc.problem().w_obs == 1.5 and sc.problem().w_goal == 1.0 and sc.problem().horizon == 5
+    assert sc.problem().w_obs == 1.5 and sc.problem().w_goal == 1.0
+    # the look-ahead spans the turning circle (2 / (omega dt) = 11.5 steps), plans end viable and at the goal
+    assert sc.problem().horizon == 12 and sc.viability and sc.stop_at_goal
+    assert sc.problem().turn_rate == pytest.approx(math.radians(10.0))
+    assert isinstance(sc.planner("dp"), GoalLimitedPlanner)
     # overrides replace the preset's settings; the planner gets the preset's yaw rates
     sc0 = Scenario.preset("hardware", w_obs=0.0, particles=200)
     assert sc0.problem().w_obs == 0.0 and sc0.particles == 200
@@ -164,3 +169,19 @@ def test_hardware_example_runs_headless(tmp_path):
         assert r["rmse_ci95_m"][0] <= r["rmse_mean_m"] <= r["rmse_ci95_m"][1]
         assert 0.25 <= r["readings_per_s"] <= 0.5 + 1e-9 + 1.0 / max(r["duration_s"], 1.0)
     assert "32 -> 23 cm" in proc.stdout
+
+
+@pytest.mark.slow
+def test_hardware_acceptance_over_20_paired_seeds():
+    # the paper's hardware comparison over 20 paired seeds (examples/paper/hardware.py): every run arrives,
+    # none leaves the map, and the observability term lowers the position RMSE (the paper: 32 -> 23 cm)
+    from magopt.experiments.stats import paired_test
+
+    rmse: dict[float, list[float]] = {}
+    for w in (0.0, 1.5):
+        runs = [Scenario.preset("hardware", w_obs=w).run("dp", rng=np.random.SeedSequence(s)) for s in range(20)]
+        assert all(r.summary()["reached"] for r in runs), w
+        assert not any(r.summary()["termination"] == "left_map" for r in runs), w
+        rmse[w] = [float(r.summary()["rmse"]) for r in runs]
+    t = paired_test(rmse[1.5], rmse[0.0])
+    assert t.mean_difference < 0.0 and t.t_pvalue < 0.05

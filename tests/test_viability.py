@@ -208,7 +208,8 @@ def test_eer_mean_paths_feasibility_is_numpys() -> None:
 
 def test_scenario_sets_the_turn_rate() -> None:
     assert Scenario.from_map("lab").problem().turn_rate is None  # off by default
-    assert Scenario.preset("hardware").problem().turn_rate is None
+    assert Scenario.preset("hardware", viability=False).problem().turn_rate is None
+    assert Scenario.preset("hardware").problem().turn_rate == pytest.approx(math.radians(10.0))  # the preset's
     on = {"viability": True}
     assert Scenario.preset("hardware", **on).problem().turn_rate == pytest.approx(math.radians(10.0))
     assert Scenario.from_map("lab", **on).problem().turn_rate == pytest.approx(math.radians(45.0))

@@ -4,8 +4,10 @@ The preset ``Scenario.preset("hardware")`` (magopt.sim.scenario): the lab map, 0
 steps, three yaw rates -10, 0, +10 deg/s, the magnetometer read at 0.25 Hz and at 0.5 Hz
 after a plan flags high information (the DP's standardised observability metric at most
 -0.5), start (-2, 0.5), goal (2, 2.5), 1000 particles, P0 = diag(0.1^2, 0.1^2, (2 deg)^2),
-100 nT noise, W_goal = 1, a 5-step horizon. Each seed plays both settings (W_obs = 0 and
-1.5) with the same truth and sensor noise streams (paired design).
+100 nT noise, W_goal = 1; a 12-step horizon (it spans the 1.15 m turning circle), terminal
+viability and plans that stop at the goal (the paper gives no horizon for this run). Each
+seed plays both settings (W_obs = 0 and 1.5) with the same truth and sensor noise streams
+(paired design).
 
 The paper ran each setting once on a Turtlebot 3 and reports an average position error of
 32 cm without and 23 cm with the observability term; here the same comparison is made

@@ -97,6 +97,9 @@ def add_problem_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--viability", action="store_true",
                    help="terminal viability: every plan must end in the goal disk or able to circle at the largest "
                         "yaw rate inside the map (off by default; see Scenario.viability)")
+    p.add_argument("--stop-at-goal", action="store_true",
+                   help="plans end at the goal: near it the planner plans only the steps left (off by default; "
+                        "see Scenario.stop_at_goal)")
     p.set_defaults(_problem_defaults={a.dest: a.default for a in p._actions if a.dest != "help"})
     # --- end issue 11B
 
@@ -124,7 +127,7 @@ def preset_settings(args: argparse.Namespace) -> dict[str, Any]:
         "horizon": ps.get("horizon"), "particles": ps.get("particles"), "sigma": ps.get("sigma"),
         "speed": ps.get("speed"), "dt": ps.get("dt"), "sigma_xy": ps.get("sigma_xy"), "metric": ps.get("metric"),
         "steps": ps.get("steps"), "sensor_rate": ps.get("sensor_rate"), "sensor_rate_high": ps.get("sensor_rate_high"),
-        "viability": ps.get("viability"),
+        "viability": ps.get("viability"), "stop_at_goal": ps.get("stop_at_goal"),
     }
     if "sigma_theta" in ps:
         flags["sigma_theta"] = math.degrees(ps["sigma_theta"])
@@ -210,5 +213,5 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         sigma_theta=math.radians(args.sigma_theta), p0_std=p0, particles=args.particles, steps=args.steps,
         seed=args.seed, actions_deg=None if args.actions is None else tuple(args.actions),
         sensor_rate=getattr(args, "sensor_rate", None), sensor_rate_high=getattr(args, "sensor_rate_high", None),
-        viability=bool(getattr(args, "viability", False)),
+        viability=bool(getattr(args, "viability", False)), stop_at_goal=bool(getattr(args, "stop_at_goal", False)),
     )

@@ -133,7 +133,7 @@ def _pair(name: str, value: Any, n: int, *, positive: bool = False) -> tuple[flo
 
 
 #: Fields added after results files existed: left out of :meth:`SweepConfig.to_dict` while at their defaults.
-_LATER_FIELDS = frozenset({"sensor_rate", "sensor_rate_high", "fill", "viability"})
+_LATER_FIELDS = frozenset({"sensor_rate", "sensor_rate_high", "fill", "viability", "stop_at_goal"})
 
 #: Words of the ``fill`` policy for NaN nodes of a map file (:meth:`~magopt.maps.grid.MagneticMap.load`).
 _FILL_WORDS = ("nearest", "mask")
@@ -204,6 +204,9 @@ class SweepConfig:
     viability : bool
         Terminal viability of every plan (:class:`~magopt.sim.scenario.Scenario`'s
         ``viability``; default off).
+    stop_at_goal : bool
+        Plans that end at the goal (:class:`~magopt.sim.scenario.Scenario`'s
+        ``stop_at_goal``; default off).
     """
 
     maps: tuple[str, ...] = ("lab",)
@@ -231,6 +234,7 @@ class SweepConfig:
     sensor_rate_high: float | None = None
     fill: str | float | None = None
     viability: bool = False
+    stop_at_goal: bool = False
 
     def __post_init__(self) -> None:
         set_ = functools.partial(object.__setattr__, self)
@@ -289,6 +293,7 @@ class SweepConfig:
                 raise InvalidInputError(f"fill must be None, 'nearest', 'mask' or a number of nT, got {self.fill!r}")
             set_("fill", chk.finite("fill (nT)", self.fill))
         set_("viability", chk.flag("viability", self.viability))
+        set_("stop_at_goal", chk.flag("stop_at_goal", self.stop_at_goal))
 
     # ------------------------------------------------------------------ views
     @property
@@ -410,4 +415,5 @@ class SweepConfig:
             p0_std=None if self.p0_std is None else (*self.p0_std, math.radians(self.p0_std_heading_deg)),
             particles=self.particles, steps=self.steps, seed=self.seed, actions_deg=self.actions_deg,
             sensor_rate=self.sensor_rate, sensor_rate_high=self.sensor_rate_high, viability=self.viability,
+            stop_at_goal=self.stop_at_goal,
         )

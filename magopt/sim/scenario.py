@@ -23,8 +23,11 @@ experiment (its section IV-B): the lab map, 0.2 m/s, three yaw rates -10, 0,
 flags high information (:attr:`~magopt.guidance.planners.base.Plan.high_information`:
 the adaptive rate), start (-2, 0.5) heading east, goal (2, 2.5), 1000
 particles, the paper's ``P0 = diag(0.1^2, 0.1^2, (2 deg)^2)``, 100 nT noise,
-``W_goal = 1``, ``W_obs = 1.5``, a 5-step horizon and 1 s steps (0.2 m per
-step, so a reading every 4 steps, every 2 where informative). The paper does
+``W_goal = 1``, ``W_obs = 1.5`` and 1 s steps (0.2 m per step, so a reading
+every 4 steps, every 2 where informative). The paper gives no horizon for this
+run: the preset looks 12 steps ahead (the 1.15 m turning circle,
+``2 / (omega dt)`` steps), with terminal viability and plans that stop at
+the goal. The paper does
 not give the robot's odometry noise (its motion capture supplied the pose
 increments); the preset keeps the package's default of one fifth of a step
 (4 cm per step), the paper's simulation ratio (1 cm per 5 cm step).
@@ -48,6 +51,7 @@ Examples
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass
@@ -64,7 +68,7 @@ from magopt.estimation.filtering import Filter
 from magopt.estimation.particle_filter import ParticleFilter
 from magopt.estimation.sensor import Magnetometer
 from magopt.estimation.vehicle import Unicycle
-from magopt.guidance.planners import make_planner, rate_options
+from magopt.guidance.planners import GoalLimitedPlanner, make_planner, rate_options
 from magopt.guidance.planners.base import Planner
 from magopt.guidance.planners.dp.planner import DEFAULT_ACTIONS_DEG
 from magopt.guidance.problem import GuidanceProblem
@@ -102,7 +106,12 @@ PRESETS: MappingProxyType[str, MappingProxyType[str, Any]] = MappingProxyType({
         "sigma": 100.0,
         "w_goal": 1.0,
         "w_obs": 1.5,
-        "horizon": 5,
+        # the paper gives no horizon for this run; a vehicle that turns at 10 deg/s needs its look-ahead to span
+        # the turning circle, 2 / (omega dt) = 11.5 -> 12 steps, with viable plan ends and plans that stop at the
+        # goal (0.25 m from the inner edge); at the simulation section's H = 5 it left the map in 4 of 20 runs
+        "horizon": 12,
+        "viability": True,
+        "stop_at_goal": True,
     }),
 })
 
@@ -286,12 +295,19 @@ class Scenario:
         Terminal viability (default off): every plan must end arrived or able
         to circle at the largest yaw rate inside the map
         (:attr:`~magopt.guidance.problem.GuidanceProblem.turn_rate`, set by
-        :func:`turn_rate`, at most ``pi / dt``; none if every rate is 0). Off by
-        default because it did not pay where it matters most: on the
-        ``"hardware"`` preset (1.15 m turning radius, goal 0.5 m below the
-        lab's top edge) it cut arrivals from 80 % to 50 % of 20 paired seeds
-        at ``W_obs = 1.5`` and the runs that left the map still did (5 of 20:
-        the belief mean was inside the margin, the truth 0.36-0.70 m away).
+        :func:`turn_rate`, at most ``pi / dt``; none if every rate is 0). It
+        needs a look-ahead that spans the turning circle (``H >= 2 / (omega
+        dt)``) and plans that end at the goal (``stop_at_goal``): alone, at
+        the paper's H = 5 on the ``"hardware"`` mission (1.15 m turning
+        radius), it cut arrivals from 80 % to 50 % of 20 paired seeds at
+        ``W_obs = 1.5``. Off by default; the ``"hardware"`` preset turns it on
+        with both.
+    stop_at_goal : bool
+        Plans end at the goal (default off): :meth:`planner` wraps the planner
+        in a :class:`~magopt.guidance.planners.goal_limited.GoalLimitedPlanner`,
+        which near the goal plans only the steps left to it, so stages beyond
+        the goal need not keep the map margin (needed where a long look-ahead
+        meets a goal near the map edge).
     """
 
     map: MagneticMap
@@ -315,6 +331,7 @@ class Scenario:
     sensor_rate: float | None = None
     sensor_rate_high: float | None = None
     viability: bool = False
+    stop_at_goal: bool = False
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -329,6 +346,7 @@ class Scenario:
         set_(self, "p0_std", _floats("p0_std (m, m, rad)", self.p0_std, 3, low=0.0))
         set_(self, "particles", v.integer("particles", self.particles, 1))
         v.flag("viability", self.viability)
+        v.flag("stop_at_goal", self.stop_at_goal)
         set_(self, "steps", v.integer("steps", self.steps, 1, allow_none=True))
         set_(self, "seed", v.integer("seed", self.seed, 0))
         if self.actions_deg is not None:
@@ -499,7 +517,11 @@ class Scenario:
         actions = options.pop("actions_deg", self.actions_deg)
         if name == "eer" and "reading_every" not in options:  # the EER planner expects the scenario's slow rate
             options["reading_every"] = self._sensor_steps[0]  # type: ignore[attr-defined]
-        return make_planner(name, self.problem(), **{**rate_options(name, actions), **options})
+        kwargs = {**rate_options(name, actions), **options}
+        planner = make_planner(name, self.problem(), **kwargs)
+        if not self.stop_at_goal:
+            return planner
+        return GoalLimitedPlanner(planner, make=functools.partial(make_planner, name, **kwargs))
 
     def magnetometer(self) -> Magnetometer:
         """Build the truth magnetometer: the scenario's map and noise, read at ``sensor_rate``.

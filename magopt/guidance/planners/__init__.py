@@ -7,15 +7,19 @@
 
 By name: :data:`PLANNERS` and :func:`make_planner` (:mod:`magopt.guidance.planners.registry`).
 Shared steering rules (pursuit, turning back): :mod:`magopt.guidance.planners.steering`.
+A look-ahead that ends at the goal, around any of them:
+:class:`~magopt.guidance.planners.goal_limited.GoalLimitedPlanner`.
 """
 
 from magopt.guidance.planners.base import Plan, Planner, PlanStatus
 from magopt.guidance.planners.goal import GoalPlanner
+from magopt.guidance.planners.goal_limited import GoalLimitedPlanner
 from magopt.guidance.planners.registry import PLANNER_NAMES, PLANNERS, build_planner, make_planner, rate_options
 
 __all__ = [
     "PLANNERS",
     "PLANNER_NAMES",
+    "GoalLimitedPlanner",
     "GoalPlanner",
     "Plan",
     "PlanStatus",
