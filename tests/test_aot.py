@@ -82,14 +82,18 @@ def test_kernel_modules_import_with_numpy_and_numba_only() -> None:
     assert {"bicubic_kernel", "move_weigh_kernel", "resample_step_kernel", "dp_pruned_neg_logdet",
             "dp_full_neg_logdet", "dp_pruned_goal", "dp_full_goal", "eer_occupied_box", "eer_diffuse_units",
             "eer_quartile_args", "eer_grid_read", "eer_unit_args", "eer_zsums_pass", "eer_close",
-            "eer_hist_entropy", "eer_mean_paths"} == set(out)
+            "eer_hist_entropy", "eer_mean_paths", "predict_kernel"} == set(out)
 
 
 @needs_aot
-@pytest.mark.parametrize(("planner", "w_obs"), [("dp", "1.5"), ("dp", "0"), ("eer", "1.5")])
-def test_a_default_run_compiles_no_kernel(tmp_path: Path, planner: str, w_obs: str) -> None:
+@pytest.mark.parametrize(("planner", "w_obs", "more"), [
+    ("dp", "1.5", []), ("dp", "0", []), ("eer", "1.5", []), ("dp", "1.5", ["--preset", "hardware"]),
+])
+def test_a_default_run_compiles_no_kernel(tmp_path: Path, planner: str, w_obs: str, more: list[str]) -> None:
     # the exported signatures are the ones a default run calls with: an empty cache compiles nothing
-    proc = _run(["run", "--planner", planner, "--steps", "4", "--particles", "300", "--w-obs", w_obs], tmp_path)
+    # (the hardware preset: readings every 4 steps, so the filter also predicts without weighing)
+    proc = _run(["run", "--planner", planner, "--steps", "6", "--particles", "300", "--w-obs", w_obs, *more],
+                tmp_path)
     assert _compiled(proc) == []
     assert "compiling kernels" not in proc.stderr
 
@@ -169,5 +173,5 @@ def test_version_says_whether_the_extension_is_used() -> None:
                          env=dict(os.environ, MAGOPT_AOT="0")).stdout
     assert "ahead-of-time kernels: disabled (MAGOPT_AOT=0)" in out
     if not AOT_OFF:
-        assert "ahead-of-time kernels: loaded: 16 kernels" in subprocess.run(
+        assert "ahead-of-time kernels: loaded: 17 kernels" in subprocess.run(
             [sys.executable, "-m", "magopt", "--version"], capture_output=True, text=True, check=True).stdout

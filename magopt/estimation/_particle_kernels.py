@@ -531,3 +531,8 @@ _aot.export(move_weigh_kernel, "move_weigh_kernel", (
     _aot.array("bool", 2, readonly=True), _aot.array("float64", 4, readonly=True),
     _aot.array("float64", 4, readonly=True), _aot.array("float64", 4, readonly=True),
 ))
+_aot.export(predict_kernel, "predict_kernel", (  # the steps without a reading (a magnetometer rate below 1 per step)
+    _F2, _F2, _F2, numba.float64, numba.float64, numba.float64, numba.float64, _F1, _F2, _F2, _F1, numba.boolean,
+    _aot.array("float64", 1, readonly=True), _aot.array("int64", 1, readonly=True),
+    _aot.array("bool", 2, readonly=True),
+))
