@@ -116,7 +116,7 @@ def export(
     if not name.isidentifier():
         raise ValueError(f"AOT kernel name {name!r} is not an identifier")
     known = _EXPORTS.get(name)
-    if known is not None and known[0] is not dispatcher:
+    if known is not None and _qualname(known[0]) != _qualname(dispatcher):  # a module reload registers again
         raise ValueError(f"AOT kernel name {name!r} is registered twice")
     sig = tuple(argtypes)
     _EXPORTS[name] = (dispatcher, sig, via)
@@ -126,6 +126,11 @@ def export(
     if fn is not None and insert is not None:
         # the dispatcher's C fast path: exactly these argument types -> this entry point
         insert([t._code for t in sig], fn, False)  # type: ignore[attr-defined]
+
+
+def _qualname(fn: Any) -> str:
+    py = getattr(fn, "py_func", fn)
+    return f"{getattr(py, '__module__', '')}.{getattr(py, '__qualname__', repr(py))}"
 
 
 def status() -> str:
@@ -271,7 +276,7 @@ def build(output_dir: Path, cpu: str = "host") -> Path:
 
 def _current_build(out: Path, cpu: str) -> Path | None:
     # an extension already in out that matches the sources and the CPU (a reinstall of an
-    # unchanged tree then skips the ~25 s build), else None
+    # unchanged tree then skips the build), else None
     import importlib.util
 
     import llvmlite.binding as llvm

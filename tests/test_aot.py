@@ -168,6 +168,18 @@ def test_export_rejects_bad_names() -> None:
         _aot.export(f, "bicubic_kernel", (numba.float64,))
 
 
+def test_a_reloaded_kernel_module_registers_again() -> None:
+    # importlib.reload (e.g. IPython's autoreload) runs the export lines again with new dispatchers
+    import importlib
+
+    from magopt.estimation import resample
+
+    before = resample.resample_step_kernel
+    importlib.reload(resample)
+    assert resample.resample_step_kernel is not before
+    assert _aot._EXPORTS["resample_step_kernel"][0] is resample.resample_step_kernel
+
+
 def test_version_says_whether_the_extension_is_used() -> None:
     out = subprocess.run([sys.executable, "-m", "magopt", "--version"], capture_output=True, text=True, check=True,
                          env=dict(os.environ, MAGOPT_AOT="0")).stdout
