@@ -10,7 +10,8 @@ over 20 paired seeds (the same seed drives truth, sensor and filter noise in bot
   the shortest horizon (one-sided paired t-test, p >= 0.05).
 
 Missions are each map's standard :class:`~magopt.sim.scenario.Scenario` (map-scaled defaults,
-1000 particles). These are hours of CPU in all (the field map runs ~900 steps a closed loop).
+1000 particles), with the default goal term and with ``goal_term="route"``. These are hours of
+CPU in all (the field map runs ~900 steps a closed loop).
 """
 
 from __future__ import annotations
@@ -32,33 +33,35 @@ W_OBS = 1.5
 HORIZONS = {"dp": (3, 5, 8), "nlp": (5, 10, 20, 30)}
 
 
-def _scenario(name: str, horizon: int, w_obs: float) -> mo.Scenario:
+def _scenario(name: str, horizon: int, w_obs: float, goal_term: str) -> mo.Scenario:
     if name == "rough":
         from _rough import rough_map, rough_mission
 
         start, goal = rough_mission()
-        return mo.Scenario.from_map(rough_map(), start=start, goal=goal, horizon=horizon, w_obs=w_obs)
-    return mo.Scenario.from_map(name, horizon=horizon, w_obs=w_obs)
+        return mo.Scenario.from_map(rough_map(), start=start, goal=goal, horizon=horizon, w_obs=w_obs,
+                                    goal_term=goal_term)
+    return mo.Scenario.from_map(name, horizon=horizon, w_obs=w_obs, goal_term=goal_term)
 
 
-def _one(task: tuple[str, str, int, float, int]) -> Run:
-    name, planner, horizon, w_obs, seed = task
-    sc = _scenario(name, horizon, w_obs)
+def _one(task: tuple[str, str, int, float, int, str]) -> Run:
+    name, planner, horizon, w_obs, seed, goal_term = task
+    sc = _scenario(name, horizon, w_obs, goal_term)
     options = {"init": "dp"} if planner == "nlp" else {}
     return sc.run(sc.planner(planner, **options), rng=seed)
 
 
-def _runs(tasks: list[tuple[str, str, int, float, int]]) -> list[Run]:
+def _runs(tasks: list[tuple[str, str, int, float, int, str]]) -> list[Run]:
     workers = min(2, os.cpu_count() or 1)
     with ProcessPoolExecutor(workers) as ex:
         return list(ex.map(_one, tasks))
 
 
+@pytest.mark.parametrize("goal_term", ["cost_to_go", "route"])
 @pytest.mark.parametrize("planner", ["dp", "nlp"])
 @pytest.mark.parametrize("name", ["gaussian", "lab", "field", "rough"])
-def test_long_horizons_arrive_and_keep_the_information_benefit(name: str, planner: str) -> None:
+def test_long_horizons_arrive_and_keep_the_information_benefit(name: str, planner: str, goal_term: str) -> None:
     horizons = HORIZONS[planner]
-    tasks = [(name, planner, h, w, s) for h in horizons for w in (0.0, W_OBS) for s in SEEDS]
+    tasks = [(name, planner, h, w, s, goal_term) for h in horizons for w in (0.0, W_OBS) for s in SEEDS]
     runs = _runs(tasks)
     n = len(SEEDS)
     benefit = {}
@@ -75,6 +78,6 @@ def test_long_horizons_arrive_and_keep_the_information_benefit(name: str, planne
     for h in horizons[1:]:
         p = float(stats.ttest_rel(benefit[h], first, alternative="less").pvalue)
         assert p >= 0.05, (
-            f"{name} {planner}: the benefit shrinks from {first.mean():+.1%} (H={horizons[0]}) "
+            f"{name} {planner} {goal_term}: the benefit shrinks from {first.mean():+.1%} (H={horizons[0]}) "
             f"to {benefit[h].mean():+.1%} (H={h}), one-sided p = {p:.3g}"
         )

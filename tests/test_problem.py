@@ -229,7 +229,7 @@ def test_raw_mode_is_the_papers_inverse_determinant(prob: mo.GuidanceProblem) ->
 
 
 @pytest.mark.parametrize(("changes", "match"), [
-    ({"goal_term": "terminal"}, "'cost_to_go', 'progress', 'discounted'"),
+    ({"goal_term": "terminal"}, "'cost_to_go', 'route', 'progress', 'discounted'"),
     ({"stages": "first"}, "'all', 'paper'"),
     ({"discount": 1.5}, r"\(0, 1\]"),
     ({"discount": 0.0}, "discount"),

@@ -10,6 +10,7 @@ from typing import Any
 
 from magopt.cli._deprecated import deprecated_alias
 from magopt.experiments.bench import BenchConfig, BenchResult, run_bench
+from magopt.guidance.problem import GOAL_TERMS
 
 __all__ = ["add_bench_parser", "main", "run_bench_cmd"]
 
@@ -59,6 +60,7 @@ def run_bench_cmd(args: argparse.Namespace) -> int:
         cfg = replace(cfg, closed_loop_horizons=_ints("closed_horizons", args.closed_horizons))
     if args.states is not None:
         cfg = replace(cfg, open_loop_states=int(args.states))
+    cfg = replace(cfg, goal_term=args.goal_term)
     res = run_bench(cfg, out=args.out, progress=True, resume=bool(args.resume))
     _print_summary(res)
     return 0
@@ -96,6 +98,8 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="comma-separated methods (default all: dp-full,dp-pruned,nlp-shift,nlp-dp,nlp-multistart,"
                         "nlp-shift-mx,nlp-shift-lbfgs)")
     p.add_argument("--states", type=int, default=None, help="open-loop poses per map (default 30)")
+    p.add_argument("--goal-term", choices=GOAL_TERMS, default="cost_to_go",
+                   help="the problems' goal term (default cost_to_go; route: the information of the best route)")
     p.add_argument("--resume", action="store_true",
                    help="reuse the jobs an interrupted run with the same settings finished (OUT/cache/)")
     p.set_defaults(func=run_bench_cmd)

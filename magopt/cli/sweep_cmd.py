@@ -110,7 +110,7 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
         p0_std=p0, p0_std_heading_deg=2.0 if p0h is None else p0h,
         actions_deg=None if args.actions is None else tuple(args.actions), metric=args.metric,
         steps=args.steps, sensor_rate=args.sensor_rate, sensor_rate_high=args.sensor_rate_high, fill=args.fill,
-        viability=bool(args.viability), stop_at_goal=bool(args.stop_at_goal),
+        viability=bool(args.viability), stop_at_goal=bool(args.stop_at_goal), goal_term=args.goal_term,
     )
 
 

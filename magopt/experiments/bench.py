@@ -56,9 +56,11 @@ from numpy.typing import NDArray
 
 from magopt import __version__
 from magopt._atomic import write_text
+from magopt._validate import choice
 from magopt.errors import InvalidInputError
 from magopt.experiments import bench_report as report
 from magopt.guidance.planners.base import Planner
+from magopt.guidance.problem import GOAL_TERMS
 from magopt.sim.scenario import Scenario
 
 __all__ = ["METHODS", "BenchConfig", "BenchResult", "run_bench"]
@@ -107,6 +109,8 @@ class BenchConfig:
         ``nlp-multistart`` runs in closed loop up to this horizon (it solves five NLPs per step).
     target_steps : int
         Steps of the hand-written ``nlpsol`` comparison (target 1).
+    goal_term : str
+        The problems' goal term (:data:`magopt.guidance.problem.GOAL_TERMS`; default ``"cost_to_go"``).
     """
 
     maps: tuple[str, ...] = ("gaussian", "lab")
@@ -123,8 +127,10 @@ class BenchConfig:
     closed_dp_max_horizon: int = 8
     closed_multistart_max_horizon: int = 8
     target_steps: int = 40
+    goal_term: str = "cost_to_go"
 
     def __post_init__(self) -> None:
+        choice("goal_term", self.goal_term, GOAL_TERMS)
         bad = [m for m in self.methods if m not in METHODS]
         if bad:
             raise InvalidInputError(f"unknown benchmark methods {bad}; allowed: {', '.join(METHODS)}")
@@ -192,9 +198,9 @@ class BenchResult:
 # ------------------------------------------------------------------------------- set-up
 
 
-def _mission(name: str, max_steps: int | None, step_factor: float = 1.5) -> Scenario:
+def _mission(name: str, max_steps: int | None, step_factor: float = 1.5, goal_term: str = "cost_to_go") -> Scenario:
     """Return the map's standard mission with the map-scaled defaults, ``step_factor`` times the straight-line steps."""
-    sc = Scenario.from_map(name)
+    sc = Scenario.from_map(name, goal_term=goal_term)
     steps = sc.step_budget(step_factor)
     if max_steps is not None:
         steps = min(steps, max_steps)
@@ -427,7 +433,7 @@ def run_bench(
         raise InvalidInputError(f"config must be a BenchConfig, got {type(cfg).__name__}")
     out = Path(out)
     t_start = time.perf_counter()
-    missions = {m: _mission(m, cfg.max_steps, cfg.step_factor) for m in cfg.maps}
+    missions = {m: _mission(m, cfg.max_steps, cfg.step_factor, cfg.goal_term) for m in cfg.maps}
     jobs: list[tuple[str, str, str, int, str]] = []  # kind, map, method, horizon, label
     for m in cfg.maps:
         for h in cfg.horizons:
@@ -462,6 +468,8 @@ def run_bench(
     def cached(name: str, fingerprint: dict[str, Any], compute: Any) -> Any:
         path = cache / f"{name}.json"
         fp = {"magopt": __version__, **fingerprint}
+        if cfg.goal_term != "cost_to_go":  # (left out at the default: earlier caches stay valid)
+            fp["goal_term"] = cfg.goal_term
         if resume and path.exists():
             data = json.loads(path.read_text())
             if data.get("fingerprint") == fp:

@@ -33,6 +33,7 @@ from magopt import _validate as chk
 from magopt.errors import InvalidInputError
 from magopt.guidance.metrics import check_metric
 from magopt.guidance.planners import PLANNER_NAMES
+from magopt.guidance.problem import GOAL_TERMS
 from magopt.sim.scenario import Scenario
 
 __all__ = ["PlannerSpec", "SweepConfig"]
@@ -133,7 +134,7 @@ def _pair(name: str, value: Any, n: int, *, positive: bool = False) -> tuple[flo
 
 
 #: Fields added after results files existed: left out of :meth:`SweepConfig.to_dict` while at their defaults.
-_LATER_FIELDS = frozenset({"sensor_rate", "sensor_rate_high", "fill", "viability", "stop_at_goal"})
+_LATER_FIELDS = frozenset({"sensor_rate", "sensor_rate_high", "fill", "viability", "stop_at_goal", "goal_term"})
 
 #: Words of the ``fill`` policy for NaN nodes of a map file (:meth:`~magopt.maps.grid.MagneticMap.load`).
 _FILL_WORDS = ("nearest", "mask")
@@ -207,6 +208,8 @@ class SweepConfig:
     stop_at_goal : bool
         Plans that end at the goal (:class:`~magopt.sim.scenario.Scenario`'s
         ``stop_at_goal``; default off).
+    goal_term : str
+        The problem's goal term (:data:`magopt.guidance.problem.GOAL_TERMS`; default ``"cost_to_go"``).
     """
 
     maps: tuple[str, ...] = ("lab",)
@@ -235,6 +238,7 @@ class SweepConfig:
     fill: str | float | None = None
     viability: bool = False
     stop_at_goal: bool = False
+    goal_term: str = "cost_to_go"
 
     def __post_init__(self) -> None:
         set_ = functools.partial(object.__setattr__, self)
@@ -294,6 +298,7 @@ class SweepConfig:
             set_("fill", chk.finite("fill (nT)", self.fill))
         set_("viability", chk.flag("viability", self.viability))
         set_("stop_at_goal", chk.flag("stop_at_goal", self.stop_at_goal))
+        chk.choice("goal_term", self.goal_term, GOAL_TERMS)
 
     # ------------------------------------------------------------------ views
     @property
@@ -415,5 +420,5 @@ class SweepConfig:
             p0_std=None if self.p0_std is None else (*self.p0_std, math.radians(self.p0_std_heading_deg)),
             particles=self.particles, steps=self.steps, seed=self.seed, actions_deg=self.actions_deg,
             sensor_rate=self.sensor_rate, sensor_rate_high=self.sensor_rate_high, viability=self.viability,
-            stop_at_goal=self.stop_at_goal,
+            stop_at_goal=self.stop_at_goal, goal_term=self.goal_term,
         )

@@ -24,7 +24,7 @@ import numpy as np
 
 from magopt._validate import position
 from magopt.errors import InvalidInputError
-from magopt.guidance import metrics
+from magopt.guidance import metrics, route
 from magopt.guidance import normalization as norm
 
 if TYPE_CHECKING:
@@ -103,7 +103,8 @@ def stage_cost(problem: GuidanceProblem, pose_prev: Any, pose: Any, goal: Any = 
     Returns
     -------
     casadi.MX
-        Scalar; summed over ``j = 1 .. H`` it equals :meth:`GuidanceProblem.path_cost` to round-off.
+        Scalar; summed over ``j = 1 .. H`` it equals :meth:`GuidanceProblem.path_cost` to round-off
+        (with ``goal_term="route"``: less the path's route term, which belongs to its two ends).
     """
     gt, it = stage_terms(problem, pose_prev, pose, goal)
     gw, iw = problem.stage_weights(max(int(j), int(problem.horizon)))
@@ -134,7 +135,8 @@ def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None) -> tuple[
     states : casadi.MX, shape (3, H + 1)
         Poses ``x_0 .. x_H`` as columns (e.g. multiple-shooting variables).
     goal : casadi.MX or array_like, shape (2,), optional
-        Goal; default the problem's.
+        Goal; default the problem's. With ``goal_term="route"`` the route
+        field is the numeric goal's, or the problem's goal's for a symbolic one.
 
     Returns
     -------
@@ -184,6 +186,10 @@ def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None) -> tuple[
         val = metrics.trace_inverse(F[0, 0], 0.5 * (F[0, 1] + F[1, 0]), F[1, 1])
         z = (val - nz.info_center) / nz.info_scale
         obs_t = fac * norm.casadi_squash(z, problem.squashed)
+    if route.uses_route(problem):
+        # the field belongs to a numeric goal: a symbolic one is taken to be the problem's
+        e = route.field(problem, None if isinstance(goal, (ca.MX, ca.SX)) else goal).casadi()
+        goal_t = goal_t + float(problem.w_obs) * (e(states[0:2, n1 - 1]) - e(states[0:2, 0]))
     if problem.w_obs == 0:
         obs_t = ca.MX(0)
     return goal_t + obs_t, {"goal": goal_t, "obs": obs_t}

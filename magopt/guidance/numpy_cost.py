@@ -48,6 +48,10 @@ weights mean the same on any map, speed and noise level:
   settings, 8 paired seeds, DP H = 8, ``W_obs = 1.5``) 17 % of runs reached
   the goal with ``"progress"``, 0 % with ``"discounted"`` (0.9), 100 % with
   ``"cost_to_go"``.
+* ``"route"``: as ``"cost_to_go"``, and the rest of the way is priced at the
+  information of the best route from ``x_H`` to the goal instead of the
+  median: the goal term gains ``W_obs (E(x_H) - E(x_0))`` with the field ``E``
+  of :mod:`magopt.guidance.route` (:func:`goal_cost`).
 
   The mission ends at the goal, and a horizon that reaches the goal disk
   must not be scored as if it went on: with ``"cost_to_go"`` a stage ``j``
@@ -118,7 +122,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from magopt.errors import InvalidInputError
 from magopt.estimation.vehicle import as_poses
-from magopt.guidance import metrics
+from magopt.guidance import metrics, route
 from magopt.guidance import normalization as norm
 
 if TYPE_CHECKING:
@@ -163,7 +167,7 @@ def stage_weights(problem: GuidanceProblem, h: int) -> tuple[NDArray[np.float64]
     """
     gw = np.full(h, float(problem.w_goal))
     if problem.normalize:
-        if problem.goal_term == "cost_to_go":
+        if problem.goal_term in ("cost_to_go", "route"):
             gw = gw + float(problem.w_obs) * TO_GO_INFORMATION
         elif problem.goal_term == "discounted":
             gw = gw * float(problem.discount) ** np.arange(h)
@@ -190,8 +194,9 @@ def goal_cost(problem: GuidanceProblem, states: ArrayLike, goal: ArrayLike | Non
     -------
     ndarray, shape (B,)
         ``sum_j goal_w[j] G_j`` (:func:`stage_weights`), with the arrived
-        stages' ``- goal_w[j] (1 - a_j)`` when :attr:`GuidanceProblem.arrival`;
-        never infinite.
+        stages' ``- goal_w[j] (1 - a_j)`` when :attr:`GuidanceProblem.arrival`
+        and the route term ``W_obs (E(x_n) - E(x_0))`` with ``goal_term="route"``
+        (:func:`magopt.guidance.route.path_term`); never infinite.
     """
     st = np.asarray(states, dtype=float)
     if st.ndim != 3 or st.shape[2] != 3 or st.shape[1] < 2:
@@ -206,7 +211,7 @@ def goal_cost(problem: GuidanceProblem, states: ArrayLike, goal: ArrayLike | Non
         if problem.arrival:
             r = float(problem.goal_radius)  # type: ignore[arg-type]
             G = G - (1.0 - norm.arrival_weight(d[:, 1:], r, ell))
-        return np.asarray(G @ gw)
+        return np.asarray(G @ gw + route.path_term(problem, st, g))
     return np.asarray(np.sum((st[:, 1:, :2] - g) ** 2, axis=2) @ gw)
 
 

@@ -49,7 +49,7 @@ from magopt.maps.grid import MagneticMap
 __all__ = ["GOAL_TERMS", "METRICS", "STAGES", "CostNormalization", "GuidanceProblem"]
 
 #: Allowed ``goal_term`` values (see :mod:`magopt.guidance.numpy_cost`).
-GOAL_TERMS: tuple[str, ...] = ("cost_to_go", "progress", "discounted")
+GOAL_TERMS: tuple[str, ...] = ("cost_to_go", "route", "progress", "discounted")
 #: Allowed ``stages`` values: every stage ``j = 1 .. H``, or the paper's printed range ``j = 2 .. H``.
 STAGES: tuple[str, ...] = ("all", "paper")
 
@@ -104,10 +104,12 @@ class GuidanceProblem(CasadiFace):
         (see :mod:`magopt.guidance.numpy_cost`). Ignored when ``normalize=False``.
     goal_term : str
         The goal term with ``normalize``, one of :data:`GOAL_TERMS`:
-        ``"cost_to_go"`` (default: progress plus the information cost of the
-        rest of the way), ``"progress"`` (progress alone) or ``"discounted"``
-        (progress discounted by ``discount`` per step); see
-        :mod:`magopt.guidance.numpy_cost`. Ignored when ``normalize=False``.
+        ``"cost_to_go"`` (default: progress plus the rest of the way at the
+        map's median information), ``"route"`` (the same, the rest of the way
+        at the information of the best route, :mod:`magopt.guidance.route`),
+        ``"progress"`` (progress alone) or ``"discounted"`` (progress discounted
+        by ``discount`` per step); see :mod:`magopt.guidance.numpy_cost`.
+        Ignored when ``normalize=False``.
     discount : float
         Per-step factor of ``goal_term="discounted"``, in ``(0, 1]``.
     stages : str
@@ -398,12 +400,12 @@ class GuidanceProblem(CasadiFace):
 
     @property
     def arrival(self) -> bool:
-        """Whether a stage inside the goal disk ends the mission (``normalize`` with ``goal_term="cost_to_go"``).
+        """Whether a stage inside the goal disk ends the mission (``normalize``, ``goal_term`` a cost to go).
 
         Such a stage drops its information term and counts as a full step of
         progress (:mod:`magopt.guidance.numpy_cost`, "still travelling" weights).
         """
-        return bool(self.normalize and self.goal_term == "cost_to_go")
+        return bool(self.normalize and self.goal_term in ("cost_to_go", "route"))
 
     @property
     def squashed(self) -> bool:

@@ -308,6 +308,9 @@ class Scenario:
         which near the goal plans only the steps left to it, so stages beyond
         the goal need not keep the map margin (needed where a long look-ahead
         meets a goal near the map edge).
+    goal_term : str
+        The problem's goal term (:attr:`~magopt.guidance.problem.GuidanceProblem.goal_term`;
+        default ``"cost_to_go"``, ``"route"`` prices the rest of the way along the best route).
     """
 
     map: MagneticMap
@@ -332,6 +335,7 @@ class Scenario:
     sensor_rate_high: float | None = None
     viability: bool = False
     stop_at_goal: bool = False
+    goal_term: str = "cost_to_go"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -373,7 +377,7 @@ class Scenario:
         veh = Unicycle(speed=speed, dt=self.dt, sigma_xy=sigma_xy, sigma_theta=self.sigma_theta)
         prob = GuidanceProblem(
             self.map, veh, goal=goal, w_goal=self.w_goal, w_obs=self.w_obs, horizon=self.horizon,
-            metric=self.metric, sigma=self.sigma,
+            metric=self.metric, sigma=self.sigma, goal_term=self.goal_term,
             turn_rate=turn_rate(self.actions_deg, self.dt) if self.viability else None,
         )
         if not bool(self.map.contains(start[None, :2])[0]):

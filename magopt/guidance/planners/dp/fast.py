@@ -95,7 +95,7 @@ from numpy.typing import NDArray
 from magopt import _aot
 from magopt.guidance.metrics import metric_id, metric_kernel, metric_order_kernel
 from magopt.guidance.planners.steering import write_rollout
-from magopt.maps._bicubic import AOT_TABLE, cell_derivatives, locate
+from magopt.maps._bicubic import AOT_TABLE, cell_derivatives, locate, value_point
 
 __all__ = ["FULL", "GOAL_ONLY", "NODE_COLUMNS", "PRUNED", "Result"]
 
@@ -121,7 +121,11 @@ def _body(  # pragma: no cover - compiled
     numba.literally(mid)
     numba.literally(pruned)
     (ca, sa, acts, speed, dt, ell, tiny, eps, delta2, smooth, center, scale, gw, iw, gsuf, goal_uniform, w_obs,
-     arrival, radius, vb, vh, va, vfar) = par
+     arrival, radius, vb, vh, va, vfar, etab, eb, elow, ew) = par
+    # the route term (goal_term="route"): ew (E(x_H) - E(x_0)), E read at the leaf parents' shared position
+    e0 = 0.0
+    if ew != 0.0:
+        e0 = value_point(*etab, min(max(pose[0], eb[0]), eb[1]), min(max(pose[1], eb[2]), eb[3]))  # type: ignore[call-arg]
     vx0 = vb[0]
     vx1 = vb[1]
     vy0 = vb[2]
@@ -191,6 +195,9 @@ def _body(  # pragma: no cover - compiled
             # the siblings share the position, hence a: fold -(1 - a) gw into the goal term, a into the weight
             aw = min(max((dnew - rad) / ell, 0.0), 1.0)
             gterm = gw[k] * ((dnew - node[k, _D]) / ell - (1.0 - aw))
+            if ew != 0.0 and k + 1 == H:
+                qe = value_point(*etab, min(max(px, eb[0]), eb[1]), min(max(py, eb[2]), eb[3]))  # type: ignore[call-arg]
+                gterm += ew * (qe - e0)
             wk = iw[k] * aw
             # the map's cell polynomial at the position clamped to the grid (indexed, not via eval_point:
             # the call with seven arrays cost more than the polynomial)
@@ -343,6 +350,11 @@ def _body(  # pragma: no cover - compiled
                             os_ += ps if ps < 0.0 else alo * ps
                     if mid != GOAL_ONLY:
                         lb += w_obs * max(oc, os_)
+                if ew != 0.0:
+                    # the leaf lies within rr steps of this position: elow bounds E there from below
+                    ei = locate(etab[0], etab[2], etab[4][0], etab[5][0], min(max(px, eb[0]), eb[1]))
+                    ej = locate(etab[1], etab[3], etab[4][1], etab[5][1], min(max(py, eb[2]), eb[3]))
+                    lb += ew * (elow[rr, ei, ej] - e0)
                 node[k + 1, _LB] = lb
             ptr[k] = 0
 
@@ -380,12 +392,15 @@ def _body(  # pragma: no cover - compiled
 #   fb, gb      inner bounds (feasible positions) and grid bounds (evaluation clamp), [x0, x1, y0, y1] m
 #   pose, goal  start [x, y, theta] (m, rad) and goal [x, y] (m)
 #   par         (ca, sa, acts, speed, dt, ell, tiny, eps, delta2, smooth, center, scale, gw, iw, gsuf,
-#               goal_uniform, w_obs, arrival, radius, vb, vh, va, vfar): cos and sin of omega dt and the yaw rates omega
-#               (n_a,), speed m/s, step s, step length m, distance smoothing m^2, the metric's
-#               regularisation and its constants, its standardisation, the stage weights (H,),
+#               goal_uniform, w_obs, arrival, radius, vb, vh, va, vfar, etab, eb, elow, ew): cos and sin of
+#               omega dt and the yaw rates omega (n_a,), speed m/s, step s, step length m, distance
+#               smoothing m^2, the metric's regularisation and its constants, its standardisation, the stage
+#               weights (H,),
 #               sum(gw[k:]) (H + 1,), whether gw[1:] are all gw[-1], the information weight (> 0),
 #               whether the mission ends at the goal (GuidanceProblem.arrival) and the goal radius m, and
-#               the terminal viability rule (numpy_cost.viability_constants: centre box (4,), h, A, far m)
+#               the terminal viability rule (numpy_cost.viability_constants: centre box (4,), h, A, far m),
+#               and the route term (DPPlanner._route_args): the field's table, its box [x0, x1, y0, y1] m,
+#               its lower bounds (H + 1, ncx, ncy) (RouteField.lower) and W_obs (0: no route term)
 #   local       pruning bounds: per-cell lower bounds of the next R stages (H + 1, ncx, ncy), from the
 #               child's cell and from the start's (ignored by the full search)
 #   work        (node, child, iord, ptr, path, out_idx, out_states): work arrays (H + 1, NODE_COLUMNS),
@@ -498,7 +513,8 @@ _f8, _b1 = numba.float64, numba.boolean
 #: the argument types of every search (tab, fb, gb, pose, goal, par, local, work; see above), compiled ahead of time
 _AOT_ARGS = (
     numba.types.Tuple(AOT_TABLE), _F1, _F1, _F1, _F1,
-    numba.types.Tuple((_F1, _F1, _F1, *(_f8,) * 9, _F1, _F1, _F1, _b1, _f8, _b1, _f8, _F1, _f8, _f8, _f8)),
+    numba.types.Tuple((_F1, _F1, _F1, *(_f8,) * 9, _F1, _F1, _F1, _b1, _f8, _b1, _f8, _F1, _f8, _f8, _f8,
+                       numba.types.Tuple(AOT_TABLE), _F1, _F3, _f8)),
     _F3, numba.types.Tuple((_F2, _F3, _I2, _I1, _I1, _I1, _F2)),
 )
 # each search is _body(*args, metric id, pruned), compiled into the extension once per export (about 4 s of

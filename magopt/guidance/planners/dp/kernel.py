@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from magopt.guidance.metrics import metric_kernel, trace_inverse_kernel
 from magopt.guidance.planners.steering import unicycle_step
-from magopt.maps._bicubic import eval_point, in_valid_cell, locate
+from magopt.maps._bicubic import eval_point, in_valid_cell, locate, value_point
 
 __all__ = ["search"]
 
@@ -51,6 +51,7 @@ def search(  # pragma: no cover - compiled
     fisher: bool, sig2inv: float, pinv: float, hfac: float, g2max: float,
     arrival: bool, radius: float,
     vb: _F, vh: float, va: float, vfar: float,
+    etab: tuple[Any, ...], eb: _F, elow: _F, ew: float,
 ) -> tuple[NDArray[np.int64], float, float, float, int, int]:
     """Depth-first exact search over every option of the planner (compiled).
 
@@ -126,6 +127,11 @@ def search(  # pragma: no cover - compiled
         ``(p, u)`` are ``p + vh u -+ va n`` (``n`` the left normal), m.
     vfar : float
         ``2 R``: a terminal position this far from every side of ``fb`` is viable, m.
+    etab, eb, elow, ew
+        The route term (``goal_term="route"``): ``ew (E(x_H) - E(x_0))`` per track, ``E`` the
+        bicubic table ``etab`` clamped to the box ``eb`` ``[x0, x1, y0, y1]`` m, ``elow``
+        (H + 1, ncx, ncy) its lower bounds (:meth:`~magopt.guidance.route.RouteField.lower`),
+        ``ew = W_obs`` (0: no route term).
 
     Viability (arrived at a stage, or a terminal turning circle inside) is checked on the mean
     track (track 0), as the feasibility.
@@ -166,6 +172,11 @@ def search(  # pragma: no cover - compiled
         dy = starts[t, 1] - goal[1]
         dist[0, t] = math.sqrt(dx * dx + dy * dy + tiny)
     use_obs = w_obs > 0.0
+    e0 = np.zeros(n_t)  # E at each track's start (the route term)
+    if ew != 0.0:
+        for t in range(n_t):
+            qx = min(max(starts[t, 0], eb[0]), eb[1])
+            e0[t] = value_point(*etab, qx, min(max(starts[t, 1], eb[2]), eb[3]))  # type: ignore[call-arg]
     masked = lookup[7]
     fst = np.zeros((H + 1, n_t, 3))  # accumulated reading information per track (fisher)
     # the "still travelling" weights: r = -inf gives a = 1 everywhere (no arrival)
@@ -224,6 +235,14 @@ def search(  # pragma: no cover - compiled
                         derv[t, 3] = r[4]
                         derv[t, 4] = r[5]
             nodes += 1
+            esum = 0.0
+            if ew != 0.0 and k + 1 == H:
+                for t in range(n_t):
+                    if weights[t] > 0.0:
+                        qx = min(max(pos[k + 1, t, 0], eb[0]), eb[1])
+                        qy = min(max(pos[k + 1, t, 1], eb[2]), eb[3])
+                        ev = value_point(*etab, qx, qy)  # type: ignore[call-arg]
+                        esum += weights[t] * ew * (ev - e0[t])
             fish_o = 0.0
             if fisher and use_obs:
                 for t in range(n_t):
@@ -268,7 +287,7 @@ def search(  # pragma: no cover - compiled
                         if squash:
                             zz = math.tanh(zz)
                         osum += weights[t] * (aw[t] * zz)
-                csg[k, a] = gw[k] * gsum
+                csg[k, a] = gw[k] * gsum + esum
                 if not use_obs:
                     cso[k, a] = 0.0
                 elif fisher:
@@ -425,6 +444,15 @@ def search(  # pragma: no cover - compiled
                         fac = slo / w_obs
                     lbo += weights[t] * fac * zz
                 lb += w_obs * lbo
+            if ew != 0.0:
+                # the leaf lies within nrem steps of the child's position: elow bounds E there
+                for t in range(n_t):
+                    if weights[t] > 0.0:
+                        qx = min(max(pos[k + 1, t, 0], eb[0]), eb[1])
+                        qy = min(max(pos[k + 1, t, 1], eb[2]), eb[3])
+                        ei = locate(etab[0], etab[2], etab[4][0], etab[5][0], qx)
+                        ej = locate(etab[1], etab[3], etab[4][1], etab[5][1], qy)
+                        lb += weights[t] * ew * (elow[nrem, ei, ej] - e0[t])
             if newcost + lb >= best + tol * (1.0 + abs(best)):
                 # siblings share the position, hence the bound, and come in increasing cost
                 ptr[k] = n_a

@@ -22,7 +22,7 @@ import numpy as np
 from magopt.guidance.metrics import metric_kernel, metric_order_kernel
 from magopt.guidance.planners.dp.fast import _AR, _C, _CG, _CO, _CUM, _D, _F, _I, _S, _X, _Y, GOAL_ONLY, Result
 from magopt.guidance.planners.steering import write_rollout
-from magopt.maps._bicubic import cell_derivatives, locate
+from magopt.maps._bicubic import cell_derivatives, locate, value_point
 
 __all__ = ["LEVELS", "LEVEL_NODES"]
 
@@ -41,7 +41,10 @@ def _level_body(  # pragma: no cover - compiled
     # lvl (2, NODE_COLUMNS, n_a^(H - 1)) holds two levels, a node q's children are q * n_a + a
     numba.literally(mid)
     (ca, sa, acts, speed, dt, ell, tiny, eps, delta2, smooth, center, scale, gw, iw, _, _, _, arrival, radius,
-     vb, vh, va, vfar) = par
+     vb, vh, va, vfar, etab, eb, _, ew) = par
+    e0 = 0.0  # the route term (fast._body): ew (E(x_H) - E(x_0)) at the leaf parents
+    if ew != 0.0:
+        e0 = value_point(*etab, min(max(pose[0], eb[0]), eb[1]), min(max(pose[1], eb[2]), eb[3]))  # type: ignore[call-arg]
     rad = radius if arrival else -np.inf  # r = -inf: a = 1 everywhere (no arrival), no flag in the loop
     bx, by, x_lut, y_lut, inv_w, capped, coef = tab
     iwx = inv_w[0]
@@ -90,6 +93,9 @@ def _level_body(  # pragma: no cover - compiled
             # the "still travelling" weight a of the children's shared position (fast._body)
             aw = min(max((dnew - rad) / ell, 0.0), 1.0)
             gterm = gw[k] * ((dnew - lvl[cur, _D, p]) / ell - (1.0 - aw))
+            if ew != 0.0 and not inner:
+                qe = value_point(*etab, min(max(px, eb[0]), eb[1]), min(max(py, eb[2]), eb[3]))  # type: ignore[call-arg]
+                gterm += ew * (qe - e0)
             wk = iw[k] * aw
             if mid != GOAL_ONLY:
                 qx = min(max(px, gb[0]), gb[1])

@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from magopt import _validate
 from magopt.errors import InvalidInputError, WorkBudgetError
 from magopt.estimation.belief import Belief, ParticleBelief, as_belief
-from magopt.guidance import metrics, numpy_cost
+from magopt.guidance import metrics, numpy_cost, route
 from magopt.guidance.normalization import distance_smoothing
 from magopt.guidance.planners import steering
 from magopt.guidance.planners.base import Plan, Planner, PlanStatus
@@ -140,6 +140,7 @@ class DPPlanner(Planner):
         self._local: NDArray[np.float64] | None = None
         self._w0: GuidanceProblem | None = None
         self._fast: dict[int, tuple[Any, ...]] = {}
+        self._routes: dict[tuple[float, float], tuple[Any, ...]] = {}
 
     # ------------------------------------------------------------------ options
     @property
@@ -272,6 +273,21 @@ class DPPlanner(Planner):
         rem[:H] = np.cumsum(per[::-1])[::-1]
         return rem
 
+    def _route_args(self, prob: GuidanceProblem, goal: NDArray[np.float64]) -> tuple[Any, ...]:
+        """Return the kernels' route-term arguments ``(etab, eb, elow, ew)`` for a goal (``ew = 0``: none)."""
+        if not route.uses_route(prob):
+            return (tuple(prob.map.table.arrays), np.zeros(4), self._no_local, 0.0)
+        key = (float(goal[0]), float(goal[1]))
+        hit = self._routes.get(key)
+        if hit is None:
+            f = route.field(prob, goal)
+            low = np.ascontiguousarray(f.lower(int(prob.horizon), float(prob.vehicle.step_length)))
+            hit = (tuple(f.spline.table.arrays), f.bounds, low, float(prob.w_obs))
+            if len(self._routes) >= route.CACHE_GOALS:
+                self._routes.pop(next(iter(self._routes)))
+            self._routes[key] = hit
+        return hit
+
     def _solve_kernel(
         self, prob: GuidanceProblem, starts: NDArray[np.float64], w: NDArray[np.float64], goal: NDArray[np.float64],
         pruned: bool,
@@ -310,6 +326,7 @@ class DPPlanner(Planner):
             bool(fisher), 1.0 / float(prob.sigma) ** 2, 1.0 / float(nz.prior_std) ** 2,
             hfac, float(g2max), bool(prob.arrival), float(prob.goal_radius),  # type: ignore[arg-type]
             *numpy_cost.viability_constants(prob),
+            *self._route_args(prob, goal),
         )
         idx, best, bg, bo, nodes, leaves = res
         return np.asarray(idx), float(best), float(bg), float(bo), int(nodes), int(leaves)
@@ -391,7 +408,7 @@ class DPPlanner(Planner):
         if fa is not None:
             fn, pre, mid_args, tail, out_idx, out_states = fa
             pose = np.ascontiguousarray(starts[0])
-            best, bg, bo, nodes, leaves, m1 = fn(*pre, pose, goal, mid_args, *tail)
+            best, bg, bo, nodes, leaves, m1 = fn(*pre, pose, goal, (*mid_args, *self._route_args(prob, goal)), *tail)
             if math.isfinite(best):
                 return out_idx.copy(), float(best), float(bg), float(bo), int(nodes), int(leaves), out_states.copy(), m1
             return out_idx.copy(), math.inf, math.inf, math.inf, int(nodes), int(leaves), None, math.nan

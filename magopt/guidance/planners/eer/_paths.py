@@ -202,9 +202,10 @@ def mean_paths(
     feasible : ndarray of bool, shape (A,)
         Whether each is feasible (the margin, and a viable last pose).
     goal_cost : ndarray, shape (A,)
-        The weighted goal terms.
+        The weighted goal terms (with ``goal_term="route"`` the route term added after the compiled pass).
     """
-    from magopt.guidance.normalization import distance_smoothing  # here: the module needs numpy and numba only
+    from magopt.guidance import route  # here: the module needs numpy and numba only
+    from magopt.guidance.normalization import distance_smoothing
 
     veh = problem.vehicle
     (x0, x1), (y0, y1) = problem.inner_bounds
@@ -217,6 +218,8 @@ def mean_paths(
         float(problem.goal_radius), float(x0), float(x1), float(y0), float(y1),  # type: ignore[arg-type]
         *problem.map.cell_lookup.arrays, _via(problem),
     )
+    if route.uses_route(problem):  # goal_term="route": the path's route term (numpy_cost.goal_cost)
+        cost = cost + route.path_term(problem, st, goal)
     return st, feas, cost
 
 

@@ -14,6 +14,7 @@ import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
+from magopt.guidance import route
 from magopt.guidance.metrics import MIN_EIG_SMOOTH, casadi_metric, metric_id, trace_inverse
 from magopt.guidance.planners.nlp.local_field import LocalField
 from magopt.guidance.problem import GuidanceProblem
@@ -54,10 +55,14 @@ def _square_metric(obs: Any, name: str, eps: float) -> Any:
     return -ca.log(lam + delta2)
 
 
-def sx_cost(problem: GuidanceProblem, fields: Sequence[LocalField], S: Any, goal: Any, Ps: Sequence[Any]) -> Any:
+def sx_cost(
+    problem: GuidanceProblem, fields: Sequence[LocalField], S: Any, goal: Any, Ps: Sequence[Any], origin: Any
+) -> Any:
     """Horizon cost on NLP coordinates (SX), the formulas of :meth:`GuidanceProblem.path_cost`.
 
-    ``fields[j - 1]`` with parameters ``Ps[j - 1]`` is the map around stage ``j``.
+    ``fields[j - 1]`` with parameters ``Ps[j - 1]`` is the map around stage ``j``; ``origin``
+    (metres) is where the NLP coordinates start, for the route term (``goal_term="route"``: the
+    field of the problem's goal).
     """
     import casadi as ca
 
@@ -107,6 +112,9 @@ def sx_cost(problem: GuidanceProblem, fields: Sequence[LocalField], S: Any, goal
             cost = cost + float(gw[j - 1]) * gt
         else:
             cost = cost + float(gw[j - 1]) * ell**2 * ((S[0, j] - goal[0]) ** 2 + (S[1, j] - goal[1]) ** 2)
+    if route.uses_route(problem):
+        e = route.field(problem).casadi()
+        cost = cost + float(problem.w_obs) * (e(origin + ell * S[0:2, h]) - e(origin))
     if problem.w_obs > 0:
         if problem.stage_additive:
             for j in range(1, n1):

@@ -144,7 +144,7 @@ class Transcription:
         S = ca.horzcat(*cols)
         goal = head[3:5]
         if backend == "sx":
-            cost = sx_cost(problem, self.fields, S, goal, Ps)
+            cost = sx_cost(problem, self.fields, S, goal, Ps, head[0:2])
         else:
             S_abs = ca.vertcat(head[0] + ell * S[0, :], head[1] + ell * S[1, :], S[2, :])
             cost, _ = problem.casadi_path_cost(S_abs, head[0:2] + ell * goal)

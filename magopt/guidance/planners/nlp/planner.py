@@ -26,6 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 from magopt import _validate as v
 from magopt.errors import InvalidInputError
 from magopt.estimation.belief import Belief, ParticleBelief, as_belief
+from magopt.guidance import route
 from magopt.guidance.planners.base import Plan, Planner, PlanStatus
 from magopt.guidance.planners.nlp._transcription import Context, Solve, Transcription
 from magopt.guidance.planners.nlp._viability import continued
@@ -472,7 +473,8 @@ class NLPPlanner(Planner):
         belief : Belief or array_like, shape (3,)
             Current belief or pose ``[x, y, theta]`` (m, m, rad).
         goal : array_like, shape (2,), optional
-            Goal override, metres (a parameter of the NLP: no rebuild).
+            Goal override, metres (a parameter of the NLP: no rebuild); not with
+            ``goal_term="route"``, whose field is built into the NLP.
 
         Returns
         -------
@@ -487,6 +489,7 @@ class NLPPlanner(Planner):
         prob = self.problem
         veh = prob.vehicle
         g = prob.goal_for(goal)
+        route.check_fixed_goal(prob, g, "NLPPlanner")
         # (isinstance on the runtime-checkable Belief protocol is slow: common types first)
         if isinstance(belief, (np.ndarray, list, tuple)):
             pose = np.asarray(belief, dtype=float).reshape(-1)
