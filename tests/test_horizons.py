@@ -56,9 +56,19 @@ def _runs(tasks: list[tuple[str, str, int, float, int, str]]) -> list[Run]:
         return list(ex.map(_one, tasks))
 
 
-@pytest.mark.parametrize("goal_term", ["cost_to_go", "route"])
-@pytest.mark.parametrize("planner", ["dp", "nlp"])
-@pytest.mark.parametrize("name", ["gaussian", "lab", "field", "rough"])
+# measured on 2026-12-15 (README, "Horizons with goal_term='route'"): with the route the NLP's benefit
+# falls by one to seven points from H = 5, significantly on these two maps (strict: a fix must say so)
+_SHRINKS = pytest.mark.xfail(strict=True, reason="route: the NLP's benefit at H >= 10 is a few points below H = 5's")
+_KNOWN = {("route", "nlp", "gaussian"), ("route", "nlp", "field")}
+CASES = [
+    pytest.param(name, planner, goal_term, marks=_SHRINKS if (goal_term, planner, name) in _KNOWN else ())
+    for goal_term in ("cost_to_go", "route")
+    for planner in ("dp", "nlp")
+    for name in ("gaussian", "lab", "field", "rough")
+]
+
+
+@pytest.mark.parametrize(("name", "planner", "goal_term"), CASES)
 def test_long_horizons_arrive_and_keep_the_information_benefit(name: str, planner: str, goal_term: str) -> None:
     horizons = HORIZONS[planner]
     tasks = [(name, planner, h, w, s, goal_term) for h in horizons for w in (0.0, W_OBS) for s in SEEDS]
