@@ -211,7 +211,10 @@ def goal_cost(problem: GuidanceProblem, states: ArrayLike, goal: ArrayLike | Non
         if problem.arrival:
             r = float(problem.goal_radius)  # type: ignore[arg-type]
             G = G - (1.0 - norm.arrival_weight(d[:, 1:], r, ell))
-        return np.asarray(G @ gw + route.path_term(problem, st, g))
+        out = G @ gw
+        if route.uses_route(problem):
+            out = out + route.path_term(problem, st, g)
+        return np.asarray(out)
     return np.asarray(np.sum((st[:, 1:, :2] - g) ** 2, axis=2) @ gw)
 
 

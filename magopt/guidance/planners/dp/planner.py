@@ -141,6 +141,7 @@ class DPPlanner(Planner):
         self._w0: GuidanceProblem | None = None
         self._fast: dict[int, tuple[Any, ...]] = {}
         self._routes: dict[tuple[float, float], tuple[Any, ...]] = {}
+        self._no_route: tuple[Any, ...] | None = None
 
     # ------------------------------------------------------------------ options
     @property
@@ -276,7 +277,9 @@ class DPPlanner(Planner):
     def _route_args(self, prob: GuidanceProblem, goal: NDArray[np.float64]) -> tuple[Any, ...]:
         """Return the kernels' route-term arguments ``(etab, eb, elow, ew)`` for a goal (``ew = 0``: none)."""
         if not route.uses_route(prob):
-            return (tuple(prob.map.table.arrays), np.zeros(4), self._no_local, 0.0)
+            if self._no_route is None:  # (built once: this runs every plan)
+                self._no_route = (tuple(prob.map.table.arrays), np.zeros(4), self._no_local, 0.0)
+            return self._no_route
         key = (float(goal[0]), float(goal[1]))
         hit = self._routes.get(key)
         if hit is None:
@@ -376,6 +379,8 @@ class DPPlanner(Planner):
                 bool(prob.arrival), float(prob.goal_radius),  # type: ignore[arg-type]
                 *numpy_cost.viability_constants(prob),
             )
+            if not route.uses_route(prob):
+                mid_args = (*mid_args, *self._route_args(prob, prob.goal_xy))
             out_idx = np.zeros(H, dtype=np.int64)
             out_states = np.zeros((H + 1, 3))
             tail: tuple[Any, ...]
@@ -407,8 +412,10 @@ class DPPlanner(Planner):
         fa = self._fast_args(prob) if starts.shape[0] == 1 else None
         if fa is not None:
             fn, pre, mid_args, tail, out_idx, out_states = fa
+            ew0 = not route.uses_route(prob)  # no route term: its placeholder arguments are in mid_args already
             pose = np.ascontiguousarray(starts[0])
-            best, bg, bo, nodes, leaves, m1 = fn(*pre, pose, goal, (*mid_args, *self._route_args(prob, goal)), *tail)
+            par = mid_args if ew0 else (*mid_args, *self._route_args(prob, goal))
+            best, bg, bo, nodes, leaves, m1 = fn(*pre, pose, goal, par, *tail)
             if math.isfinite(best):
                 return out_idx.copy(), float(best), float(bg), float(bo), int(nodes), int(leaves), out_states.copy(), m1
             return out_idx.copy(), math.inf, math.inf, math.inf, int(nodes), int(leaves), None, math.nan
