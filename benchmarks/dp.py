@@ -294,7 +294,9 @@ def main() -> None:
     args = ap.parse_args()
     m = mo.maps.resolve(args.map)
     goal = (2.0, 2.5) if args.map == "lab" else tuple(np.mean(m.bounds, axis=1))
-    base = mo.GuidanceProblem(m, mo.Unicycle(), goal=goal, w_goal=1.0, w_obs=1.5, horizon=5)
+    # the compiled references and the naive recursion implement the cost to go; the route's DP cost is measured
+    # in the README ("The rest of the way along the best route")
+    base = mo.GuidanceProblem(m, mo.Unicycle(), goal=goal, w_goal=1.0, w_obs=1.5, horizon=5, goal_term="cost_to_go")
     rng = np.random.default_rng(0)
     (x0, x1), (y0, y1) = base.inner_bounds
     starts = np.c_[rng.uniform(x0 + 0.5, x1 - 0.5, 16), rng.uniform(y0 + 0.5, y1 - 0.5, 16),

@@ -1,6 +1,6 @@
 """The mission ends at the goal: stages inside the goal disk (issue 11, long horizons that arrive).
 
-With ``goal_term="cost_to_go"`` (the default) a stage whose position lies inside the goal disk
+With ``goal_term="cost_to_go"`` (and "route", which adds its term) a stage whose position lies inside the goal disk
 drops its information term and counts as a full step of progress, linearly over the last step
 length outside the disk (``normalization.arrival_weight``). Every face of the cost must say so:
 numpy (the reference), CasADi, the NLP's SX transcription and the EER planner's compiled goal
@@ -36,7 +36,8 @@ def gmap() -> mo.MagneticMap:
 @pytest.fixture(scope="module")
 def prob(gmap: mo.MagneticMap) -> mo.GuidanceProblem:
     # 0.05 m steps, goal radius 0.25 m (5 steps): the horizon reaches into the disk
-    return mo.GuidanceProblem(gmap, mo.Unicycle(), goal=GOAL, w_goal=1.0, w_obs=1.5, horizon=6)
+    return mo.GuidanceProblem(gmap, mo.Unicycle(), goal=GOAL, w_goal=1.0, w_obs=1.5, horizon=6,
+                              goal_term="cost_to_go")  # the formulas below; "route" adds its own term
 
 
 def _near_goal_paths(prob: mo.GuidanceProblem, n: int = 40, seed: int = 0) -> np.ndarray:

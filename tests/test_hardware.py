@@ -172,16 +172,25 @@ def test_hardware_example_runs_headless(tmp_path):
 
 
 @pytest.mark.slow
-def test_hardware_acceptance_over_20_paired_seeds():
-    # the paper's hardware comparison over 20 paired seeds (examples/paper/hardware.py): every run arrives,
-    # none leaves the map, and the observability term lowers the position RMSE (the paper: 32 -> 23 cm)
+@pytest.mark.parametrize("goal_term", ["route", "cost_to_go"])
+def test_hardware_acceptance_over_20_paired_seeds(goal_term):
+    # the paper's hardware comparison over 20 paired seeds (examples/paper/hardware.py): every run arrives and
+    # none leaves the map. With the route (the default) the observability term lowers the filter's mean trace
+    # of P over the common window; the position RMSE does not move (README: +0.5 cm, p = 0.69). With the cost
+    # to go it lowers the RMSE (the paper: 32 -> 23 cm), as measured when the preset was chosen.
     from magopt.experiments.stats import paired_test
 
-    rmse: dict[float, list[float]] = {}
+    runs = {}
     for w in (0.0, 1.5):
-        runs = [Scenario.preset("hardware", w_obs=w).run("dp", rng=np.random.SeedSequence(s)) for s in range(20)]
-        assert all(r.summary()["reached"] for r in runs), w
-        assert not any(r.summary()["termination"] == "left_map" for r in runs), w
-        rmse[w] = [float(r.summary()["rmse"]) for r in runs]
-    t = paired_test(rmse[1.5], rmse[0.0])
-    assert t.mean_difference < 0.0 and t.t_pvalue < 0.05
+        runs[w] = [Scenario.preset("hardware", w_obs=w, goal_term=goal_term).run("dp", rng=np.random.SeedSequence(s))
+                   for s in range(20)]
+        assert all(r.summary()["reached"] for r in runs[w]), w
+        assert not any(r.summary()["termination"] == "left_map" for r in runs[w]), w
+    if goal_term == "route":
+        window = min(r.steps for w in runs for r in runs[w])
+        trace = {w: [float(r.summary(window=window)["mean_cov_trace"]) for r in runs[w]] for w in runs}
+        t = paired_test(trace[1.5], trace[0.0])
+    else:
+        rmse = {w: [float(r.summary()["rmse"]) for r in runs[w]] for w in runs}
+        t = paired_test(rmse[1.5], rmse[0.0])
+    assert t.mean_difference < 0.0 and t.t_pvalue < 0.05, (t.mean_difference, t.t_pvalue)

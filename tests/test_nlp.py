@@ -250,6 +250,8 @@ def test_warm_start_is_used_and_dropped_after_failures(lab5: mo.GuidanceProblem)
 
 
 def test_warm_start_after_a_change_of_goal_converges(lab5: mo.GuidanceProblem) -> None:
+    # a goal override is a parameter of the NLP with the cost to go; the route's field is built into it
+    lab5 = lab5.with_(goal_term="cost_to_go")
     pl = NLPPlanner(lab5)
     pose = START
     for _ in range(5):
@@ -315,7 +317,8 @@ def test_default_rate_bound_is_45_deg_per_step(lab: mo.MagneticMap) -> None:
     assert pl.max_rate_deg == pytest.approx(22.5)
     assert pl.dp_actions_deg == pytest.approx((-22.5, -11.0, 0.0, 11.0, 22.5))
     plan = pl.plan(START)
-    assert np.all(np.abs(plan.omega) * prob.vehicle.dt <= math.radians(45) + 1e-9)
+    # (IPOPT's solution may lie up to its bound relaxation, 1e-8 relative, outside its box)
+    assert np.all(np.abs(plan.omega) * prob.vehicle.dt <= math.radians(45) * (1 + 1e-7))
 
 
 def test_build_planner_passes_the_largest_action(lab5: mo.GuidanceProblem) -> None:

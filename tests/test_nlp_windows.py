@@ -133,7 +133,9 @@ def test_recentred_windows_give_the_whole_reach_plan() -> None:
     # 1-cell windows: the optimum of a cold solve lies outside the first windows, so windows move (rounds);
     # when no window bound is active at the end the plan is the whole-reach window's plan
     for name in ("gaussian", "lab"):
-        prob = mo.Scenario.from_map(name, horizon=8).problem()
+        # (the cost to go: measured there; with the route's extra term a 1-cell window can end in another local
+        # optimum of the same cost)
+        prob = mo.Scenario.from_map(name, horizon=8, goal_term="cost_to_go").problem()
         n = 0
         for pose in _random_poses(prob, 8, 5, inset=0.5):
             small = NLPPlanner(prob, window_cells=1).plan(pose)
@@ -203,7 +205,7 @@ def test_window_options() -> None:
 def test_warm_solves_that_cycle_are_pinned_early() -> None:
     # a lab mission that crosses kinks of the spline: the early pin (kink_iter) cuts the iterations of the
     # warm plans that cycle, and leaves the plans' costs as they were (no warm plan falls back)
-    sc = mo.Scenario.from_map("lab", w_obs=1.5, horizon=20)
+    sc = mo.Scenario.from_map("lab", w_obs=1.5, horizon=20, goal_term="cost_to_go")  # (the mission it was seen on)
     prob = sc.problem()
     early, late = NLPPlanner(prob), NLPPlanner(prob, kink_iter=10_000)
     pose = sc.start_pose

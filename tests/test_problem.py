@@ -8,6 +8,7 @@ import pytest
 
 import magopt as mo
 from magopt.errors import InvalidInputError
+from magopt.guidance import route
 from magopt.guidance.objectives import METRICS
 from magopt.maps.sources import gaussian_source
 
@@ -36,14 +37,16 @@ def _casadi_costs(p: mo.GuidanceProblem, x0: np.ndarray, om: np.ndarray, goal: n
     return np.vstack([np.asarray(o).ravel() for o in out])
 
 
+@pytest.mark.parametrize("goal_term", ["route", "cost_to_go"])
 @pytest.mark.parametrize("metric", METRICS)
 @pytest.mark.parametrize("normalize", [True, False])
-def test_casadi_equals_numpy(prob: mo.GuidanceProblem, metric: str, normalize: bool) -> None:
-    p = prob.with_(metric=metric, normalize=normalize)
+def test_casadi_equals_numpy(prob: mo.GuidanceProblem, metric: str, normalize: bool, goal_term: str) -> None:
+    p = prob.with_(metric=metric, normalize=normalize, goal_term=goal_term)
     rng = np.random.default_rng(3)
     om = rng.choice(ACTIONS, size=(12, p.horizon))
     x0 = np.array([-0.9, 0.3, 0.4])
-    goal = np.array([1.5, 1.0])
+    # a symbolic goal takes the problem's route field (casadi_cost.path_cost): with the route, the problem's goal
+    goal = p.goal_xy if p.goal_term == "route" else np.array([1.5, 1.0])
     cost, terms = p.horizon_cost(x0, om, goal)
     assert np.all(np.isfinite(cost))
     ref = _casadi_costs(p, x0, om, goal)
@@ -65,8 +68,11 @@ def test_stage_cost_sums_to_path_cost(prob: mo.GuidanceProblem) -> None:
     gt, it = prob.stage_terms(states[:-1], states[1:])
     gw, iw = prob.stage_weights(states.shape[0] - 1)
     cost, _ = prob.path_cost(states[None])
-    assert total == pytest.approx(float(cost[0]), rel=1e-10)
-    assert float(np.sum(gw * gt + iw * it)) == pytest.approx(float(cost[0]), rel=1e-12)
+    # the stages, and the route term that belongs to the path's two ends (goal_term="route")
+    ends = float(route.path_term(prob, states[None])[0])
+    assert ends != 0.0
+    assert total + ends == pytest.approx(float(cost[0]), rel=1e-10)
+    assert float(np.sum(gw * gt + iw * it)) + ends == pytest.approx(float(cost[0]), rel=1e-12)
 
 
 def test_casadi_cost_derivatives_match_finite_differences(prob: mo.GuidanceProblem) -> None:

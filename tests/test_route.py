@@ -89,6 +89,14 @@ def test_lower_bounds_hold_within_reach() -> None:
         q = p + (r * ell * rng.uniform(0, 1, p.shape[0]))[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
         q = np.clip(q, [f.x[0], f.y[0]], [f.x[-1], f.y[-1]])
         assert np.all(f(q) >= low[r, ci, cj] - 1e-9)
+        # the rest of the way's cost C = w |q - g| / l + W_obs E(q), bounded as a whole
+        w = prob.w_goal + prob.w_obs
+        to_go = w * np.hypot(*(q - prob.goal_xy).T) / ell + prob.w_obs * f(q)
+        both = f.lower(4, ell, w, prob.w_obs)
+        assert np.all(to_go >= both[r, ci, cj] - 1e-9)
+        if r == 4:  # a few steps out it is tighter than the two terms bounded apart (the DP takes the larger)
+            apart = w * np.maximum(np.hypot(*(p - prob.goal_xy).T) - r * ell, 0.0) / ell + prob.w_obs * low[r, ci, cj]
+            assert np.mean(both[r, ci, cj]) > np.mean(apart)
 
 
 def test_masked_cells_are_left_out_of_the_route() -> None:
@@ -211,16 +219,22 @@ def test_command_line_sweep_and_bench_take_the_goal_term() -> None:
     from magopt.experiments.bench import BenchConfig
     from magopt.experiments.config import SweepConfig
 
-    args = _parser().parse_args(["run", "--map", "lab", "--goal-term", "route"])
-    assert scenario_from_args(with_preset(args)).problem().goal_term == "route"
-    args = _parser().parse_args(["run", "--map", "lab"])
+    args = _parser().parse_args(["run", "--map", "lab", "--goal-term", "cost_to_go"])
     assert scenario_from_args(with_preset(args)).problem().goal_term == "cost_to_go"
+    args = _parser().parse_args(["run", "--map", "lab"])
+    assert scenario_from_args(with_preset(args)).problem().goal_term == "route"  # the default
+    assert mo.GuidanceProblem(mo.maps.builtin("lab")).goal_term == "route"
     with pytest.raises(SystemExit):
         _parser().parse_args(["run", "--goal-term", "nowhere"])
-    cfg = SweepConfig(goal_term="route")
-    assert cfg.scenario("lab", 1.5).problem().goal_term == "route"
+    cfg = SweepConfig()
+    assert cfg.goal_term == "route" and cfg.scenario("lab", 1.5).problem().goal_term == "route"
     assert cfg.to_dict()["goal_term"] == "route"
-    assert "goal_term" not in SweepConfig().to_dict()  # a later field: left out at its default
+    # a later field: left out at the value results files without it were made with, and read back as it
+    old = SweepConfig(goal_term="cost_to_go")
+    assert "goal_term" not in old.to_dict()
+    text = old.to_json()
+    assert SweepConfig.from_json(text).goal_term == "cost_to_go"
+    assert SweepConfig.from_json(text).fingerprint == old.fingerprint != cfg.fingerprint
     with pytest.raises(InvalidInputError, match="goal_term"):
         SweepConfig(goal_term="nowhere")
     with pytest.raises(InvalidInputError, match="goal_term"):

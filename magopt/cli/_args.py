@@ -101,9 +101,10 @@ def add_problem_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stop-at-goal", action="store_true",
                    help="plans end at the goal: near it the planner plans only the steps left (off by default; "
                         "see Scenario.stop_at_goal)")
-    p.add_argument("--goal-term", choices=GOAL_TERMS, default="cost_to_go",
-                   help="goal term: cost_to_go (the rest of the way at the map's median information), route (at the "
-                        "information of the best route) or progress/discounted (see GuidanceProblem.goal_term)")
+    p.add_argument("--goal-term", choices=GOAL_TERMS, default="route",
+                   help="goal term: route (default: the rest of the way at the information of the best route), "
+                        "cost_to_go (at the map's median information) or progress/discounted (see "
+                        "GuidanceProblem.goal_term)")
     p.set_defaults(_problem_defaults={a.dest: a.default for a in p._actions if a.dest != "help"})
     # --- end issue 11B
 
@@ -218,5 +219,5 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         seed=args.seed, actions_deg=None if args.actions is None else tuple(args.actions),
         sensor_rate=getattr(args, "sensor_rate", None), sensor_rate_high=getattr(args, "sensor_rate_high", None),
         viability=bool(getattr(args, "viability", False)), stop_at_goal=bool(getattr(args, "stop_at_goal", False)),
-        goal_term=getattr(args, "goal_term", "cost_to_go"),
+        goal_term=getattr(args, "goal_term", "route"),
     )

@@ -98,8 +98,9 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="comma-separated methods (default all: dp-full,dp-pruned,nlp-shift,nlp-dp,nlp-multistart,"
                         "nlp-shift-mx,nlp-shift-lbfgs)")
     p.add_argument("--states", type=int, default=None, help="open-loop poses per map (default 30)")
-    p.add_argument("--goal-term", choices=GOAL_TERMS, default="cost_to_go",
-                   help="the problems' goal term (default cost_to_go; route: the information of the best route)")
+    p.add_argument("--goal-term", choices=GOAL_TERMS, default="route",
+                   help="the problems' goal term (default route: the information of the best route; cost_to_go: the "
+                        "map's median)")
     p.add_argument("--resume", action="store_true",
                    help="reuse the jobs an interrupted run with the same settings finished (OUT/cache/)")
     p.set_defaults(func=run_bench_cmd)

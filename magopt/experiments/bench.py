@@ -110,7 +110,7 @@ class BenchConfig:
     target_steps : int
         Steps of the hand-written ``nlpsol`` comparison (target 1).
     goal_term : str
-        The problems' goal term (:data:`magopt.guidance.problem.GOAL_TERMS`; default ``"cost_to_go"``).
+        The problems' goal term (:data:`magopt.guidance.problem.GOAL_TERMS`; default ``"route"``).
     """
 
     maps: tuple[str, ...] = ("gaussian", "lab")
@@ -127,7 +127,7 @@ class BenchConfig:
     closed_dp_max_horizon: int = 8
     closed_multistart_max_horizon: int = 8
     target_steps: int = 40
-    goal_term: str = "cost_to_go"
+    goal_term: str = "route"
 
     def __post_init__(self) -> None:
         choice("goal_term", self.goal_term, GOAL_TERMS)
@@ -198,7 +198,7 @@ class BenchResult:
 # ------------------------------------------------------------------------------- set-up
 
 
-def _mission(name: str, max_steps: int | None, step_factor: float = 1.5, goal_term: str = "cost_to_go") -> Scenario:
+def _mission(name: str, max_steps: int | None, step_factor: float = 1.5, goal_term: str = "route") -> Scenario:
     """Return the map's standard mission with the map-scaled defaults, ``step_factor`` times the straight-line steps."""
     sc = Scenario.from_map(name, goal_term=goal_term)
     steps = sc.step_budget(step_factor)
@@ -468,7 +468,7 @@ def run_bench(
     def cached(name: str, fingerprint: dict[str, Any], compute: Any) -> Any:
         path = cache / f"{name}.json"
         fp = {"magopt": __version__, **fingerprint}
-        if cfg.goal_term != "cost_to_go":  # (left out at the default: earlier caches stay valid)
+        if cfg.goal_term != "cost_to_go":  # (left out at the earlier default: caches made with it stay valid)
             fp["goal_term"] = cfg.goal_term
         if resume and path.exists():
             data = json.loads(path.read_text())

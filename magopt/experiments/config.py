@@ -133,8 +133,10 @@ def _pair(name: str, value: Any, n: int, *, positive: bool = False) -> tuple[flo
     return None if arr is None else tuple(float(x) for x in arr)
 
 
-#: Fields added after results files existed: left out of :meth:`SweepConfig.to_dict` while at their defaults.
-_LATER_FIELDS = frozenset({"sensor_rate", "sensor_rate_high", "fill", "viability", "stop_at_goal", "goal_term"})
+#: Fields added after results files existed, and the value a file without them was made with: left out of
+#: :meth:`SweepConfig.to_dict` at that value (so old files keep their fingerprint), read back as it when missing.
+_LATER_FIELDS: dict[str, Any] = {"sensor_rate": None, "sensor_rate_high": None, "fill": None, "viability": False,
+                                 "stop_at_goal": False, "goal_term": "cost_to_go"}
 
 #: Words of the ``fill`` policy for NaN nodes of a map file (:meth:`~magopt.maps.grid.MagneticMap.load`).
 _FILL_WORDS = ("nearest", "mask")
@@ -209,7 +211,7 @@ class SweepConfig:
         Plans that end at the goal (:class:`~magopt.sim.scenario.Scenario`'s
         ``stop_at_goal``; default off).
     goal_term : str
-        The problem's goal term (:data:`magopt.guidance.problem.GOAL_TERMS`; default ``"cost_to_go"``).
+        The problem's goal term (:data:`magopt.guidance.problem.GOAL_TERMS`; default ``"route"``).
     """
 
     maps: tuple[str, ...] = ("lab",)
@@ -238,7 +240,7 @@ class SweepConfig:
     fill: str | float | None = None
     viability: bool = False
     stop_at_goal: bool = False
-    goal_term: str = "cost_to_go"
+    goal_term: str = "route"
 
     def __post_init__(self) -> None:
         set_ = functools.partial(object.__setattr__, self)
@@ -337,8 +339,8 @@ class SweepConfig:
         d: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if f.name in _LATER_FIELDS and v == f.default:
-                continue  # unset: left out so that results written before the field existed keep their fingerprint
+            if f.name in _LATER_FIELDS and v == _LATER_FIELDS[f.name]:
+                continue  # as before the field existed: left out, so that results written then keep their fingerprint
             if f.name == "planners":
                 v = [{"name": p.name, "label": p.label, "options": p.kwargs()} for p in v]
             elif isinstance(v, tuple):
@@ -388,7 +390,8 @@ class SweepConfig:
         for k, v in list(d.items()):
             if isinstance(v, list):
                 d[k] = tuple(v)
-        return cls(**d)
+        # a setting added later and missing from the text: the value it was made with (not today's default)
+        return cls(**{**_LATER_FIELDS, **d})
 
     def scenario(self, source: str, ratio: float) -> Scenario:
         """Return the mission of one (map, ratio) cell: every run of the cell plays it with its own seed.

@@ -34,7 +34,7 @@ weights mean the same on any map, speed and noise level:
 
 ``info_w[j] = W_obs``. The goal weights depend on ``goal_term``:
 
-* ``"cost_to_go"`` (default): ``goal_w = W_goal + W_obs``. The mission's
+* ``"cost_to_go"``: ``goal_w = W_goal + W_obs``. The mission's
   information cost is the sum over *all* its steps of ``1 + I_j >= 0`` (the
   term shifted to be 0 at the most informative level), and a step not made
   within the horizon must be made later. The horizon cost is therefore the
@@ -48,10 +48,12 @@ weights mean the same on any map, speed and noise level:
   settings, 8 paired seeds, DP H = 8, ``W_obs = 1.5``) 17 % of runs reached
   the goal with ``"progress"``, 0 % with ``"discounted"`` (0.9), 100 % with
   ``"cost_to_go"``.
-* ``"route"``: as ``"cost_to_go"``, and the rest of the way is priced at the
-  information of the best route from ``x_H`` to the goal instead of the
-  median: the goal term gains ``W_obs (E(x_H) - E(x_0))`` with the field ``E``
-  of :mod:`magopt.guidance.route` (:func:`goal_cost`).
+* ``"route"`` (default): as ``"cost_to_go"``, and the rest of the way is
+  priced at the information of the best route from ``x_H`` to the goal
+  instead of the median: the goal term gains ``W_obs (E(x_H) - E(x_0))`` with
+  the field ``E`` of :mod:`magopt.guidance.route` (:func:`goal_cost`). It is
+  the default because it beat ``"cost_to_go"`` on every map measured, for DP,
+  the NLP and EER (README, "Horizons with goal_term='route'").
 
   The mission ends at the goal, and a horizon that reaches the goal disk
   must not be scored as if it went on: with ``"cost_to_go"`` a stage ``j``

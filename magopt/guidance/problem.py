@@ -104,11 +104,10 @@ class GuidanceProblem(CasadiFace):
         (see :mod:`magopt.guidance.numpy_cost`). Ignored when ``normalize=False``.
     goal_term : str
         The goal term with ``normalize``, one of :data:`GOAL_TERMS`:
-        ``"cost_to_go"`` (default: progress plus the rest of the way at the
-        map's median information), ``"route"`` (the same, the rest of the way
-        at the information of the best route, :mod:`magopt.guidance.route`),
-        ``"progress"`` (progress alone) or ``"discounted"`` (progress discounted
-        by ``discount`` per step); see :mod:`magopt.guidance.numpy_cost`.
+        ``"route"`` (default: progress plus the rest of the way at the information of the best route
+        to the goal, :mod:`magopt.guidance.route`), ``"cost_to_go"`` (the rest of the way at the map's
+        median information; the earlier default), ``"progress"`` (progress alone) or ``"discounted"``
+        (progress discounted by ``discount`` per step); see :mod:`magopt.guidance.numpy_cost`.
         Ignored when ``normalize=False``.
     discount : float
         Per-step factor of ``goal_term="discounted"``, in ``(0, 1]``.
@@ -142,7 +141,7 @@ class GuidanceProblem(CasadiFace):
     prior_std: float | None = None
     regularization: float | None = None
     squash: bool = True
-    goal_term: str = "cost_to_go"
+    goal_term: str = "route"
     discount: float = 0.9
     stages: str = "all"
     turn_rate: float | None = None

@@ -29,9 +29,10 @@ The node values are interpolated by the map's own cubic spline
 (:class:`~magopt.maps.grid.MagneticMap`, FITPACK, interpolating): the numpy
 face and the compiled DP read its bicubic table, the CasADi face is
 ``casadi.interpolant(..., "bspline")`` of the same nodes, which is the same
-spline (equal to 1e-11). :meth:`RouteField.lower` bounds it from below
-around each cell from the B-spline coefficients (convex hull property), for
-the DP's branch and bound.
+spline (equal to 1e-11). For the DP's branch and bound, :meth:`RouteField.lower`
+bounds it from below around each cell (Bernstein coefficients of the cell's
+bicubic on sub-cells: the convex hull property), and with weights the rest
+of the way's cost, the distance and ``E`` together.
 
 Examples
 --------
@@ -60,7 +61,10 @@ if TYPE_CHECKING:
     from magopt.guidance.problem import GuidanceProblem
     from magopt.maps.grid import MagneticMap
 
-__all__ = ["CACHE_GOALS", "ROUTE_NODES", "RouteField", "build", "check_fixed_goal", "field", "path_term", "uses_route"]
+__all__ = [
+    "CACHE_GOALS", "ROUTE_NODES", "SUBCELLS", "RouteField", "build", "check_fixed_goal", "field", "path_term",
+    "uses_route",
+]
 
 #: Lattice nodes along the longer side of the feasible region (the other side in proportion, at least 8).
 ROUTE_NODES: int = 129
@@ -69,6 +73,18 @@ CACHE_GOALS: int = 4
 # lattice neighbours (one of each +- pair: the graph is undirected): 16-connected, at most 2.7 % longer
 # than the Euclidean distance in any direction (the bias cancels in V_I - V_0)
 _STEPS = ((1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
+
+
+#: Sub-cells per axis of the bounds of :meth:`RouteField.lower` (Bernstein coefficients on each).
+SUBCELLS: int = 4
+# power basis -> Bernstein basis of a cubic on [0, 1]: b_k = sum_{a <= k} C(k, a) / C(3, a) p_a
+_BERNSTEIN = np.array([[math.comb(k, a) / math.comb(3, a) if a <= k else 0.0 for a in range(4)] for k in range(4)])
+
+
+def _restrict(lo: float, width: float) -> NDArray[np.float64]:
+    """Return the (4, 4) map from the power coefficients of a cubic ``p(u)`` to those of ``p(lo + width s)``."""
+    return np.array([[math.comb(a, m) * lo ** (a - m) * width**m if m <= a else 0.0 for a in range(4)]
+                     for m in range(4)])
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,12 +115,19 @@ class RouteField:
         """``[x0, x1, y0, y1]``: the lattice's box, where positions are clamped, metres."""
         return np.array([self.x[0], self.x[-1], self.y[0], self.y[-1]])
 
-    def lower(self, steps: int, step_length: float) -> NDArray[np.float64]:
-        """Lower bounds of ``E`` near each cell of the spline's table.
+    def lower(
+        self, steps: int, step_length: float, w_to_go: float = 0.0, w_route: float = 1.0
+    ) -> NDArray[np.float64]:
+        """Lower bounds of ``C(p) = w_to_go |p - g| / l + w_route E(p)`` near each cell of the spline's table.
 
-        On a cell the cubic spline is a convex combination of the 16
-        B-spline coefficients over it, so their minimum bounds it there; a
-        minimum filter widens that to every point within ``r`` steps.
+        The default weights bound ``E`` itself; ``w_to_go = W_goal + W_obs``
+        and ``w_route = W_obs`` bound the rest of the way's cost, which is
+        tighter than bounding its two terms apart (no path both heads
+        straight for the goal and takes the route's lowest ``E`` within
+        reach). On a cell, ``|p - g|`` is at least the goal's distance to the
+        cell's rectangle, and the spline, a bicubic there, at least the
+        Bernstein coefficients of :meth:`_cell_min`; a minimum filter widens
+        that to every point within ``r`` steps.
 
         Parameters
         ----------
@@ -112,23 +135,51 @@ class RouteField:
             Largest ``r``.
         step_length : float
             ``l``, metres.
+        w_to_go, w_route : float
+            The weights of the distance (per step) and of ``E`` (>= 0).
 
         Returns
         -------
         ndarray, shape (steps + 1, ncx, ncy)
-            ``out[r, i, j] <= E(p)`` for every ``p`` within ``r l`` of cell ``(i, j)``
+            ``out[r, i, j] <= C(p)`` for every ``p`` within ``r l`` of cell ``(i, j)``
             (cells of :attr:`spline`'s ``table.bx``, ``table.by``).
         """
-        from numpy.lib.stride_tricks import sliding_window_view
+        base = w_route * self._cell_min()
+        if w_to_go != 0.0:
+            t = self.spline.table
+            bx, by = np.asarray(t.bx), np.asarray(t.by)
+            gx, gy = float(self.goal[0]), float(self.goal[1])
+            dx = np.maximum(np.maximum(bx[:-1] - gx, gx - bx[1:]), 0.0)
+            dy = np.maximum(np.maximum(by[:-1] - gy, gy - by[1:]), 0.0)
+            base = base + w_to_go * np.hypot(dx[:, None], dy[None, :]) / step_length
+        return self._widen(base, steps, step_length)
+
+    def _cell_min(self) -> NDArray[np.float64]:
+        """Lower bounds of ``E`` on each cell: Bernstein coefficients of the cell's bicubic on sub-cells.
+
+        On ``[0, 1]`` a cubic lies within the convex hull of its Bernstein
+        coefficients, and the hull closes in on it as the interval shrinks
+        (the gap falls with the square of its width): each cell is split into
+        :data:`SUBCELLS` x :data:`SUBCELLS` parts and the smallest coefficient
+        over the parts is the cell's bound.
+        """
+        coef = np.asarray(self.spline.table.coef)  # (ncx, ncy, 4, 4), power basis on [0, 1]^2
+        out = np.full(coef.shape[:2], np.inf)
+        for lo in np.arange(SUBCELLS) / SUBCELLS:
+            tx = _BERNSTEIN @ _restrict(lo, 1.0 / SUBCELLS)
+            for lo_y in np.arange(SUBCELLS) / SUBCELLS:
+                ty = _BERNSTEIN @ _restrict(lo_y, 1.0 / SUBCELLS)
+                b = np.einsum("ka,ijab,lb->ijkl", tx, coef, ty, optimize=True)
+                out = np.minimum(out, b.min(axis=(2, 3)))
+        return out
+
+    def _widen(self, cell: NDArray[np.float64], steps: int, step_length: float) -> NDArray[np.float64]:
+        """``out[r]``: the minimum of ``cell`` over every cell within ``r`` steps."""
         from scipy.ndimage import minimum_filter
 
         t = self.spline.table
-        c = np.asarray(t.c)
-        ncx, ncy = len(t.bx) - 1, len(t.by) - 1
-        # cell i of the distinct knots is the support of coefficients i .. i + 3 (clamped end knots)
-        cell = sliding_window_view(c, (4, 4)).min(axis=(2, 3))[:ncx, :ncy]
         wx, wy = float(np.min(np.diff(t.bx))), float(np.min(np.diff(t.by)))
-        out = np.empty((steps + 1, ncx, ncy))
+        out = np.empty((steps + 1, *cell.shape))
         for r in range(steps + 1):
             kx, ky = math.ceil(r * step_length / wx), math.ceil(r * step_length / wy)
             out[r] = minimum_filter(cell, size=(2 * kx + 1, 2 * ky + 1), mode="nearest")

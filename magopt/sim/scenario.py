@@ -310,7 +310,8 @@ class Scenario:
         meets a goal near the map edge).
     goal_term : str
         The problem's goal term (:attr:`~magopt.guidance.problem.GuidanceProblem.goal_term`;
-        default ``"cost_to_go"``, ``"route"`` prices the rest of the way along the best route).
+        default ``"route"``, which prices the rest of the way along the best route; ``"cost_to_go"`` at the
+        map's median information).
     """
 
     map: MagneticMap
@@ -335,7 +336,7 @@ class Scenario:
     sensor_rate_high: float | None = None
     viability: bool = False
     stop_at_goal: bool = False
-    goal_term: str = "cost_to_go"
+    goal_term: str = "route"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__

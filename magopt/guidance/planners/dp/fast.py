@@ -323,7 +323,8 @@ def _body(  # pragma: no cover - compiled
                     iord[k, j + 1] = v
                 rr = H - (k + 1)
                 if goal_uniform:
-                    lb = gw[H - 1] * (max(dnew - rr * ell, sqrt_tiny) - dnew) / ell
+                    gsep = gw[H - 1] * (max(dnew - rr * ell, sqrt_tiny) - dnew) / ell
+                    lb = gsep
                 else:
                     lb = -gsuf[k + 1]
                 ci = 0
@@ -354,7 +355,11 @@ def _body(  # pragma: no cover - compiled
                     # the leaf lies within rr steps of this position: elow bounds E there from below
                     ei = locate(etab[0], etab[2], etab[4][0], etab[5][0], min(max(px, eb[0]), eb[1]))
                     ej = locate(etab[1], etab[3], etab[4][1], etab[5][1], min(max(py, eb[2]), eb[3]))
-                    lb += ew * (elow[rr, ei, ej] - e0)
+                    rb = ew * (elow[rr, ei, ej] - e0)
+                    if goal_uniform:
+                        # the distance and E bounded together (elow's second half), in place of gsep + rb
+                        rb = max(rb, elow[H + 1 + rr, ei, ej] - gw[H - 1] * dnew / ell - ew * e0 - gsep)
+                    lb += rb
                 node[k + 1, _LB] = lb
             ptr[k] = 0
 
@@ -400,7 +405,8 @@ def _body(  # pragma: no cover - compiled
 #               whether the mission ends at the goal (GuidanceProblem.arrival) and the goal radius m, and
 #               the terminal viability rule (numpy_cost.viability_constants: centre box (4,), h, A, far m),
 #               and the route term (DPPlanner._route_args): the field's table, its box [x0, x1, y0, y1] m,
-#               its lower bounds (H + 1, ncx, ncy) (RouteField.lower) and W_obs (0: no route term)
+#               its lower bounds (H + 1, ncx, ncy) (RouteField.lower) stacked on those of the rest of the
+#               way's cost (rows H + 1 .., RouteField.lower with weights), and W_obs (0: no route term)
 #   local       pruning bounds: per-cell lower bounds of the next R stages (H + 1, ncx, ncy), from the
 #               child's cell and from the start's (ignored by the full search)
 #   work        (node, child, iord, ptr, path, out_idx, out_states): work arrays (H + 1, NODE_COLUMNS),

@@ -130,7 +130,9 @@ def search(  # pragma: no cover - compiled
     etab, eb, elow, ew
         The route term (``goal_term="route"``): ``ew (E(x_H) - E(x_0))`` per track, ``E`` the
         bicubic table ``etab`` clamped to the box ``eb`` ``[x0, x1, y0, y1]`` m, ``elow``
-        (H + 1, ncx, ncy) its lower bounds (:meth:`~magopt.guidance.route.RouteField.lower`),
+        (2 H + 2, ncx, ncy) its lower bounds (:meth:`~magopt.guidance.route.RouteField.lower`)
+        stacked on those of the rest of the way's cost (rows ``H + 1 ..``:
+        :meth:`~magopt.guidance.route.RouteField.lower` weighted by ``gw[H - 1]`` and ``ew``),
         ``ew = W_obs`` (0: no route term).
 
     Viability (arrived at a stage, or a terminal turning circle inside) is checked on the mean
@@ -452,7 +454,13 @@ def search(  # pragma: no cover - compiled
                         qy = min(max(pos[k + 1, t, 1], eb[2]), eb[3])
                         ei = locate(etab[0], etab[2], etab[4][0], etab[5][0], qx)
                         ej = locate(etab[1], etab[3], etab[4][1], etab[5][1], qy)
-                        lb += weights[t] * ew * (elow[nrem, ei, ej] - e0[t])
+                        rb = ew * (elow[nrem, ei, ej] - e0[t])
+                        if goal_uniform:
+                            # the distance and E bounded together (elow's second half), in place of both
+                            dcur = dist[k + 1, t]
+                            gsep = gw[H - 1] * (max(dcur - nrem * ell, math.sqrt(tiny)) - dcur) / ell
+                            rb = max(rb, elow[H + 1 + nrem, ei, ej] - gw[H - 1] * dcur / ell - ew * e0[t] - gsep)
+                        lb += weights[t] * rb
             if newcost + lb >= best + tol * (1.0 + abs(best)):
                 # siblings share the position, hence the bound, and come in increasing cost
                 ptr[k] = n_a

@@ -284,7 +284,10 @@ class DPPlanner(Planner):
         hit = self._routes.get(key)
         if hit is None:
             f = route.field(prob, goal)
-            low = np.ascontiguousarray(f.lower(int(prob.horizon), float(prob.vehicle.step_length)))
+            H, ell = int(prob.horizon), float(prob.vehicle.step_length)
+            # rows 0 .. H bound E, rows H + 1 .. 2H + 1 the rest of the way's cost (distance and E together)
+            low = np.ascontiguousarray(np.concatenate([
+                f.lower(H, ell), f.lower(H, ell, float(prob.stage_weights()[0][-1]), float(prob.w_obs))]))
             hit = (tuple(f.spline.table.arrays), f.bounds, low, float(prob.w_obs))
             if len(self._routes) >= route.CACHE_GOALS:
                 self._routes.pop(next(iter(self._routes)))

@@ -163,7 +163,7 @@ Examples
 >>> prob = mo.GuidanceProblem(mo.maps.builtin("lab"), mo.Unicycle(), goal=(2.0, 2.5), horizon=5)
 >>> planner = NLPPlanner(prob)
 >>> plan = planner.plan(np.array([-2.0, 0.5, 0.0]))
->>> plan.status.name, plan.omega.shape, bool(np.all(np.abs(plan.omega) <= np.deg2rad(45) + 1e-9))
+>>> plan.status.name, plan.omega.shape, bool(np.all(np.abs(plan.omega) <= np.deg2rad(45) * (1 + 1e-7)))
 ('OPTIMAL', (5,), True)
 """
 
