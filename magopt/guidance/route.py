@@ -202,8 +202,10 @@ class RouteField:
         if p.shape[-1:] != (2,):
             raise InvalidInputError(f"xy must have shape (..., 2), got {p.shape}")
         q = p.reshape(-1, 2)
-        q = np.column_stack([np.clip(q[:, 0], self.x[0], self.x[-1]), np.clip(q[:, 1], self.y[0], self.y[-1])])
-        return np.asarray(self.spline.value(q), dtype=float).reshape(p.shape[:-1])
+        # clamped into the lattice's box, which is the spline's: its table directly (no outside checks to make)
+        qx = np.clip(q[:, 0], self.x[0], self.x[-1])
+        qy = np.clip(q[:, 1], self.y[0], self.y[-1])
+        return np.asarray(self.spline.table.evaluate(qx, qy, 0)[0], dtype=float).reshape(p.shape[:-1])
 
     def casadi(self) -> casadi.Function:
         """Return ``E(p)`` as a CasADi function of a 2-vector (SX and MX), the same spline as the numpy face.
@@ -341,8 +343,8 @@ def path_term(
     """
     if not uses_route(problem):
         return np.zeros(states.shape[0])
-    f = field(problem, goal)
-    return float(problem.w_obs) * (f(states[:, -1, :2]) - f(states[:, 0, :2]))
+    e = field(problem, goal)(states[:, [-1, 0], :2])  # (B, 2): both ends in one call
+    return float(problem.w_obs) * (e[:, 0] - e[:, 1])
 
 
 def check_fixed_goal(problem: GuidanceProblem, goal: NDArray[np.float64], who: str) -> None:
