@@ -1,10 +1,10 @@
 """Acceptance (slow): the DP-seeded NLP is not worse than DP in closed loop (issue 11, item 2).
 
-At ``W_obs = 1.5`` with ``goal_term="route"``, on ``lab`` and ``gaussian`` (each map's standard
+At ``W_obs = 1.5`` with ``goal_term="route"`` (the default), on ``lab`` and ``gaussian`` (each map's standard
 :class:`~magopt.sim.scenario.Scenario`, 1000 particles) at H = 5 and 8, over 20 paired seeds:
 both reach the goal in >= 95 % of runs, and the NLP's mean covariance trace over the common
-window is not significantly above DP's (one-sided paired t-test, p >= 0.05). With the default
-cost to go it fails on gaussian at H = 8 (README, "DP or NLP?"). About 15 minutes of CPU.
+window is not significantly above DP's (one-sided paired t-test, p >= 0.05). With
+``goal_term="cost_to_go"`` it fails on gaussian at H = 8 (README, "DP or NLP?"). About 15 minutes of CPU.
 """
 
 from __future__ import annotations

@@ -10,8 +10,8 @@ over 20 paired seeds (the same seed drives truth, sensor and filter noise in bot
   the shortest horizon (one-sided paired t-test, p >= 0.05).
 
 Missions are each map's standard :class:`~magopt.sim.scenario.Scenario` (map-scaled defaults,
-1000 particles), with the default goal term and with ``goal_term="route"``. These are hours of
-CPU in all (the field map runs ~900 steps a closed loop).
+1000 particles), with ``goal_term="route"`` (the default) and ``"cost_to_go"`` (the earlier
+default). These are hours of CPU in all (the field map runs ~900 steps a closed loop).
 """
 
 from __future__ import annotations
