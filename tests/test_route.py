@@ -187,12 +187,22 @@ def test_dp_seeded_nlp_is_never_worse_than_its_seed(name: str) -> None:
         assert prob.horizon_cost(pose, a.omega)[0][0] == pytest.approx(a.cost, rel=1e-7, abs=1e-7)
 
 
-def test_nlp_refuses_another_goal() -> None:
-    prob = _problem("lab", horizon=3)
-    nlp = NLPPlanner(prob)
-    with pytest.raises(InvalidInputError, match="route"):
-        nlp.plan(np.array([-2.0, 0.5, 0.0]), goal=(0.0, 0.0))
-    assert nlp.plan(np.array([-2.0, 0.5, 0.0]), goal=prob.goal_xy).success
+def test_nlp_plans_another_goal_with_an_nlp_of_its_own() -> None:
+    # the route's field is part of the NLP: a goal override plans as a planner built for that goal would
+    prob = _problem("lab", horizon=5)
+    nlp = NLPPlanner(prob, init="dp")
+    pose, goal = np.array([-2.0, 0.5, 0.0]), np.array([0.0, 1.5])
+    a = nlp.plan(pose, goal=goal)
+    b = NLPPlanner(prob.with_(goal=tuple(goal)), init="dp").plan(pose)
+    np.testing.assert_array_equal(a.omega, b.omega)
+    assert a.cost == b.cost and a.success
+    assert a.cost == pytest.approx(float(prob.horizon_cost(pose, a.omega, goal=goal)[0][0]), rel=1e-9)
+    twin = nlp.__dict__["_goal_planners"][(0.0, 1.5)]
+    assert nlp.plan(pose, goal=goal).omega.tolist() == twin._last.tolist()  # the same twin, kept warm
+    assert nlp.plan(pose).success and nlp._last is not None  # the problem's own goal: the planner itself
+    for k in range(route.CACHE_GOALS + 1):
+        nlp.plan(pose, goal=(0.5 * k, 1.0))
+    assert len(nlp.__dict__["_goal_planners"]) == route.CACHE_GOALS
 
 
 def test_eer_goal_term_is_the_problems() -> None:

@@ -62,7 +62,7 @@ if TYPE_CHECKING:
     from magopt.maps.grid import MagneticMap
 
 __all__ = [
-    "CACHE_GOALS", "ROUTE_NODES", "SUBCELLS", "RouteField", "build", "check_fixed_goal", "field", "path_term",
+    "CACHE_GOALS", "ROUTE_NODES", "SUBCELLS", "RouteField", "build", "field", "path_term",
     "uses_route",
 ]
 
@@ -345,30 +345,6 @@ def path_term(
         return np.zeros(states.shape[0])
     e = field(problem, goal)(states[:, [-1, 0], :2])  # (B, 2): both ends in one call
     return float(problem.w_obs) * (e[:, 0] - e[:, 1])
-
-
-def check_fixed_goal(problem: GuidanceProblem, goal: NDArray[np.float64], who: str) -> None:
-    """Refuse a goal other than the problem's where the route field is built into a planner (the NLP).
-
-    Parameters
-    ----------
-    problem : GuidanceProblem
-        The formulation.
-    goal : ndarray, shape (2,)
-        The goal asked for, metres.
-    who : str
-        The planner's name, for the message.
-
-    Raises
-    ------
-    InvalidInputError
-        With ``goal_term="route"`` and another goal.
-    """
-    if uses_route(problem) and not np.allclose(goal, problem.goal_xy, rtol=0.0, atol=1e-12):
-        raise InvalidInputError(
-            f"goal {np.asarray(goal).tolist()} is not the problem's {problem.goal_xy.tolist()}: with "
-            f"goal_term='route' the {who} is built for its problem's goal; build it on problem.with_(goal=...)"
-        )
 
 
 def uses_route(problem: GuidanceProblem) -> bool:

@@ -154,6 +154,7 @@ Modules
 * :mod:`~magopt.guidance.planners.nlp._transcription` — the symbolic NLP, its windows and its IPOPT solves;
 * :mod:`~magopt.guidance.planners.nlp._compiled` — the compiled NLP library and its disk cache (``jit``);
 * :mod:`~magopt.guidance.planners.nlp._call` — the solver called through fixed numpy buffers;
+* :mod:`~magopt.guidance.planners.nlp._goals` — goal overrides with ``goal_term="route"`` (an NLP per goal);
 * :mod:`~magopt.guidance.planners.nlp.planner` — :class:`NLPPlanner` (guesses, warm start, fallbacks);
 * :mod:`~magopt.guidance.planners.nlp.derivatives` — :func:`check_derivatives`.
 

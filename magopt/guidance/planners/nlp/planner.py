@@ -26,8 +26,8 @@ from numpy.typing import ArrayLike, NDArray
 from magopt import _validate as v
 from magopt.errors import InvalidInputError
 from magopt.estimation.belief import Belief, ParticleBelief, as_belief
-from magopt.guidance import route
 from magopt.guidance.planners.base import Plan, Planner, PlanStatus
+from magopt.guidance.planners.nlp._goals import other_goal, planner_for_goal
 from magopt.guidance.planners.nlp._transcription import Context, Solve, Transcription
 from magopt.guidance.planners.nlp._viability import continued
 from magopt.guidance.planners.nlp.options import (
@@ -284,8 +284,7 @@ class NLPPlanner(Planner):
         phi = np.asarray(omega, dtype=float).reshape(self._tr.H) * self.problem.vehicle.dt
         w0 = self._tr.guess(x, phi)
         ctx = self._tr.context(x, g, None, w0)
-        return {"x0": w0, "p": ctx.p, "lbx": ctx.lbx, "ubx": ctx.ubx, "lbg": ctx.lbg,
-                "ubg": ctx.ubg}
+        return {"x0": w0, "p": ctx.p, "lbx": ctx.lbx, "ubx": ctx.ubx, "lbg": ctx.lbg, "ubg": ctx.ubg}
 
     # ------------------------------------------------------------------ helpers
     def _candidate(
@@ -473,8 +472,8 @@ class NLPPlanner(Planner):
         belief : Belief or array_like, shape (3,)
             Current belief or pose ``[x, y, theta]`` (m, m, rad).
         goal : array_like, shape (2,), optional
-            Goal override, metres (a parameter of the NLP: no rebuild); not with
-            ``goal_term="route"``, whose field is built into the NLP.
+            Goal override, metres: a parameter of the NLP, or with ``goal_term="route"``
+            (whose field is part of the NLP) an NLP of its own, built on first use (``_goals``).
 
         Returns
         -------
@@ -489,7 +488,8 @@ class NLPPlanner(Planner):
         prob = self.problem
         veh = prob.vehicle
         g = prob.goal_for(goal)
-        route.check_fixed_goal(prob, g, "NLPPlanner")
+        if other_goal(self, g):  # the route's field is part of the NLP: another goal plans with an NLP of its own
+            return planner_for_goal(self, g).plan(belief)
         # (isinstance on the runtime-checkable Belief protocol is slow: common types first)
         if isinstance(belief, (np.ndarray, list, tuple)):
             pose = np.asarray(belief, dtype=float).reshape(-1)
