@@ -163,15 +163,18 @@ class RouteField:
         :data:`SUBCELLS` x :data:`SUBCELLS` parts and the smallest coefficient
         over the parts is the cell's bound.
         """
-        coef = np.asarray(self.spline.table.coef)  # (ncx, ncy, 4, 4), power basis on [0, 1]^2
-        out = np.full(coef.shape[:2], np.inf)
-        for lo in np.arange(SUBCELLS) / SUBCELLS:
-            tx = _BERNSTEIN @ _restrict(lo, 1.0 / SUBCELLS)
-            for lo_y in np.arange(SUBCELLS) / SUBCELLS:
-                ty = _BERNSTEIN @ _restrict(lo_y, 1.0 / SUBCELLS)
-                b = np.einsum("ka,ijab,lb->ijkl", tx, coef, ty, optimize=True)
-                out = np.minimum(out, b.min(axis=(2, 3)))
-        return out
+        out = self.__dict__.get("_cell_bounds")
+        if out is None:
+            coef = np.asarray(self.spline.table.coef)  # (ncx, ncy, 4, 4), power basis on [0, 1]^2
+            out = np.full(coef.shape[:2], np.inf)
+            for lo in np.arange(SUBCELLS) / SUBCELLS:
+                tx = _BERNSTEIN @ _restrict(lo, 1.0 / SUBCELLS)
+                for lo_y in np.arange(SUBCELLS) / SUBCELLS:
+                    ty = _BERNSTEIN @ _restrict(lo_y, 1.0 / SUBCELLS)
+                    b = np.einsum("ka,ijab,lb->ijkl", tx, coef, ty, optimize=True)
+                    out = np.minimum(out, b.min(axis=(2, 3)))
+            object.__setattr__(self, "_cell_bounds", out)  # a cache, as _casadi: not a field
+        return np.asarray(out)
 
     def _widen(self, cell: NDArray[np.float64], steps: int, step_length: float) -> NDArray[np.float64]:
         """``out[r]``: the minimum of ``cell`` over every cell within ``r`` steps."""
