@@ -280,11 +280,14 @@ def position(name: str, value: Any) -> NDArray[np.float64]:
     ndarray, shape (2,)
         The position as floats.
     """
-    try:
-        g = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        g = np.zeros(0)
-    if g.shape != (2,) or not bool(np.all(np.isfinite(g))):
+    if isinstance(value, np.ndarray) and value.shape == (2,) and value.dtype == np.float64:
+        g = value  # the planners pass a checked goal on to every cost call: the short way
+    else:
+        try:
+            g = np.asarray(value, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            g = np.zeros(0)
+    if g.shape != (2,) or not (math.isfinite(g[0]) and math.isfinite(g[1])):
         raise InvalidInputError(f"{name} must be two finite numbers (x, y) in metres, got {value!r}")
     return g
 

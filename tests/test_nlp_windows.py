@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import shutil
 
@@ -259,3 +260,49 @@ def test_compiled_nlp_is_cached_on_disk(tmp_path, monkeypatch) -> None:  # type:
         IpoptOptions(jit=True, jit_cache=3)  # type: ignore[arg-type]
     assert "jit" not in IpoptOptions(jit=True).casadi_options()
     assert math.isfinite(first._tr.jit_seconds)
+
+
+# ----------------------------------------------------------------------------- per-call work, batched
+
+
+@pytest.mark.parametrize("name", ["lab", "field"])
+def test_whole_reach_parameters_in_one_block_equal_the_per_stage_ones(name: str) -> None:
+    """The context's whole-reach block is, bit for bit, what each stage's ``LocalField.parameters`` gives."""
+    sc = mo.Scenario.from_map(name, horizon=10)
+    prob = sc.problem()
+    tr = NLPPlanner(prob)._tr
+    rows = tr._reach_rows
+    assert rows.size > 0
+    ell = prob.vehicle.step_length
+    for pose in _random_poses(prob, 12, 5, 0.0):
+        o = pose[:2]
+        want = np.concatenate([tr.fields[k].parameters(o, o, ell) for k in rows])
+        for _ in range(2):  # built, then from the cached template
+            got = tr._reach_parameters(o)
+            np.testing.assert_array_equal(got, want)
+        got[:] = np.nan  # the caller's copy: the template is untouched
+        np.testing.assert_array_equal(tr._reach_parameters(o), want)
+
+
+def test_warm_plans_score_solution_and_guesses_in_one_call_as_one_by_one() -> None:
+    """``costed`` on a batch gives each row the cost, terms and states a single-row call gives."""
+    from magopt.guidance.planners.nlp._candidates import cheapest, costed
+
+    prob = mo.Scenario.from_map("lab", horizon=10).problem()
+    pose = np.array([-2.0, 0.5, 0.3])
+    rng = np.random.default_rng(1)
+    om = rng.uniform(-0.6, 0.6, (6, 10))
+    om[3] = 0.0
+    batch = costed(prob, pose, om, prob.goal_xy, ["nlp"] + ["guess"] * 5)
+    for k, c in enumerate(batch):
+        one = costed(prob, pose, om[k][None], prob.goal_xy, "x")[0]
+        np.testing.assert_array_equal(c.states, one.states)
+        assert c.cost == pytest.approx(one.cost, rel=1e-13, abs=1e-13)
+        assert c.terms.keys() == one.terms.keys()
+    assert [c.source for c in batch] == ["nlp"] + ["guess"] * 5
+    best = cheapest(batch)
+    assert best.cost == min(c.cost for c in batch)
+    # a batch with nothing feasible: the first
+    far = costed(prob, pose, np.full((2, 10), 0.0), np.asarray(prob.goal_xy), "guess")
+    off = [dataclasses.replace(c, cost=math.inf) for c in far]
+    assert cheapest(off) is off[0]

@@ -243,3 +243,26 @@ def test_raw_mode_is_the_papers_inverse_determinant(prob: mo.GuidanceProblem) ->
 def test_goal_term_options_are_validated(prob: mo.GuidanceProblem, changes: dict, match: str) -> None:
     with pytest.raises(InvalidInputError, match=match):
         prob.with_(**changes)
+
+
+def test_goal_overrides_are_checked_whatever_their_type(prob: mo.GuidanceProblem) -> None:
+    """A goal given as a float64 array takes the short way through the check, and is still checked."""
+    g = np.array([0.5, -0.25])
+    assert prob.goal_for(g) is g
+    np.testing.assert_array_equal(prob.goal_for([0.5, -0.25]), g)
+    for bad in (np.array([np.nan, 0.0]), np.array([0.0, np.inf]), np.array([1.0, 2.0, 3.0]), "ab"):
+        with pytest.raises(InvalidInputError, match="goal must be two finite numbers"):
+            prob.goal_for(bad)
+
+
+def test_inside_on_a_masked_map_checks_the_cells(prob: mo.GuidanceProblem) -> None:
+    """Within the inner bounds, a masked map still rules out positions in masked cells (unmasked: bounds only)."""
+    m0 = prob.map
+    valid = np.ones((m0.y.size, m0.x.size), dtype=bool)
+    valid[: m0.y.size // 2, : m0.x.size // 2] = False
+    masked = prob.with_(map=mo.MagneticMap(m0.x, m0.y, m0.values, mask=valid))
+    (xa, xb), (ya, yb) = prob.inner_bounds
+    pts = np.array([[xa + 0.1 * (xb - xa), ya + 0.1 * (yb - ya)], [xb - 0.1 * (xb - xa), yb - 0.1 * (yb - ya)]])
+    assert prob.inside(pts).tolist() == [True, True]
+    assert masked.inside(pts).tolist() == [False, True]
+    np.testing.assert_array_equal(masked.inside(pts), masked.map.contains(pts) & prob.inside(pts))

@@ -115,8 +115,9 @@ def clamped_derivatives(m: MagneticMap, xy: NDArray[np.float64]) -> tuple[NDArra
         nT/m^2.
     """
     (x0, x1), (y0, y1) = m.bounds
-    px = np.ascontiguousarray(np.clip(xy[:, 0], x0, x1))
-    py = np.ascontiguousarray(np.clip(xy[:, 1], y0, y1))
+    # (np.minimum/np.maximum: np.clip's Python layers cost more than the clamp on these short arrays)
+    px = np.ascontiguousarray(np.minimum(np.maximum(xy[:, 0], x0), x1))
+    py = np.ascontiguousarray(np.minimum(np.maximum(xy[:, 1], y0), y1))
     _, g, h = m.table.evaluate(px, py, 2)
     return g, h
 
@@ -282,7 +283,7 @@ def arrival_weight(d: NDArray[np.float64], radius: float, step_length: float) ->
     >>> arrival_weight(np.array([0.1, 0.3, 0.5]), 0.25, 0.1).round(6).tolist()
     [0.0, 0.5, 1.0]
     """
-    return np.clip((d - float(radius)) / float(step_length), 0.0, 1.0)
+    return np.minimum(np.maximum((d - float(radius)) / float(step_length), 0.0), 1.0)
 
 
 def casadi_arrival_weight(d: Any, radius: float, step_length: float) -> Any:

@@ -205,14 +205,32 @@ def goal_cost(problem: GuidanceProblem, states: ArrayLike, goal: ArrayLike | Non
         raise InvalidInputError(f"states must have shape (B, n + 1, 3) with n >= 1, got {st.shape}")
     g = problem.goal_for(goal)
     gw, _ = stage_weights(problem, st.shape[1] - 1)
-    nz = problem.normalization
-    if problem.normalize:
-        ell = nz.step_length
-        d = norm.distance(st[:, :, :2], g, ell)
-        G = np.diff(d, axis=1) / ell
-        if problem.arrival:
-            r = float(problem.goal_radius)  # type: ignore[arg-type]
-            G = G - (1.0 - norm.arrival_weight(d[:, 1:], r, ell))
+    if not problem.normalize:
+        return _goal_part(problem, st, g, gw, None, None)
+    d = norm.distance(st[:, :, :2], g, problem.normalization.step_length)
+    return _goal_part(problem, st, g, gw, d, _arrival(problem, d))
+
+
+def _arrival(problem: GuidanceProblem, d: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Return the arrival weights ``a_j`` of stages ``1 .. n`` from distances ``d`` (B, n + 1), or ``None``."""
+    if not problem.arrival:
+        return None
+    return norm.arrival_weight(d[:, 1:], float(problem.goal_radius), problem.normalization.step_length)  # type: ignore[arg-type]
+
+
+def _goal_part(
+    problem: GuidanceProblem, st: NDArray[np.float64], g: NDArray[np.float64], gw: NDArray[np.float64],
+    d: NDArray[np.float64] | None, a: NDArray[np.float64] | None,
+) -> NDArray[np.float64]:
+    """:func:`goal_cost` from checked paths, goal and weights, the distances ``d`` and arrival weights ``a``.
+
+    ``d`` (B, n + 1) is ``None`` without ``normalize`` (the paper's squared distances), ``a`` (B, n)
+    without :attr:`GuidanceProblem.arrival`.
+    """
+    if d is not None:
+        G = np.diff(d, axis=1) / problem.normalization.step_length
+        if a is not None:
+            G = G - (1.0 - a)
         out = G @ gw
         if route.uses_route(problem):
             out = out + route.path_term(problem, st, g)
@@ -311,12 +329,16 @@ def path_cost(
     b, n1, _ = st.shape
     h = n1 - 1
     nz = problem.normalization
-    goal_t = goal_cost(problem, st, goal)
-    _, iw = stage_weights(problem, h)
-    ok = problem.feasible(st, goal) if check_feasible else np.ones(b, dtype=bool)
+    g = problem.goal_for(goal)
+    gw, iw = stage_weights(problem, h)
+    # the distances and arrival weights once, for the goal term and the information term
+    d = norm.distance(st[:, :, :2], g, nz.step_length) if problem.normalize else None
+    arrived = None if d is None else _arrival(problem, d)  # (arrival implies normalize)
+    goal_t = _goal_part(problem, st, g, gw, d, arrived)
+    ok = problem.feasible(st, g) if check_feasible else np.ones(b, dtype=bool)
     if problem.w_obs > 0:
         stage = st[:, 1:, :].reshape(-1, 3)
-        a = travelling(problem, st, goal)
+        a = np.ones((b, h)) if arrived is None else arrived
         if problem.stage_additive:
             vals = problem.metric_values(stage).reshape(b, h)
             obs = (a * problem.squash_term((vals - nz.info_center) / nz.info_scale)) @ iw

@@ -250,7 +250,7 @@ class GuidanceProblem(CasadiFace):
         ok = (p[..., 0] >= x0) & (p[..., 0] <= x1) & (p[..., 1] >= y0) & (p[..., 1] <= y1)
         flat = p.reshape(-1, 2)
         okf = ok.reshape(-1)
-        if np.any(okf):
+        if self.map.has_mask and np.any(okf):  # (unmasked: the inner bounds lie inside the map's)
             idx = np.flatnonzero(okf)
             okf[idx] = self.map.contains(flat[idx])
         return okf.reshape(ok.shape)

@@ -206,8 +206,8 @@ class RouteField:
             raise InvalidInputError(f"xy must have shape (..., 2), got {p.shape}")
         q = p.reshape(-1, 2)
         # clamped into the lattice's box, which is the spline's: its table directly (no outside checks to make)
-        qx = np.clip(q[:, 0], self.x[0], self.x[-1])
-        qy = np.clip(q[:, 1], self.y[0], self.y[-1])
+        qx = np.minimum(np.maximum(q[:, 0], self.x[0]), self.x[-1])
+        qy = np.minimum(np.maximum(q[:, 1], self.y[0]), self.y[-1])
         return np.asarray(self.spline.table.evaluate(qx, qy, 0)[0], dtype=float).reshape(p.shape[:-1])
 
     def casadi(self) -> casadi.Function:

@@ -75,8 +75,8 @@ def locate_cells(breaks: ArrayLike, values: ArrayLike) -> NDArray[np.int64]:
     breaks : array_like, shape (ncell + 1,)
         Strictly increasing break points (knots or grid nodes), metres.
     values : array_like, shape (...)
-        Coordinates, metres. Values below ``b[0]`` (and NaN) get cell 0,
-        values at or above ``b[-1]`` the last cell.
+        Coordinates, metres. Values below ``b[0]`` get cell 0, values at or
+        above ``b[-1]`` (and NaN, which sorts last) the last cell.
 
     Returns
     -------
@@ -89,8 +89,9 @@ def locate_cells(breaks: ArrayLike, values: ArrayLike) -> NDArray[np.int64]:
     [0, 0, 0, 1, 2, 2]
     """
     b = np.asarray(breaks, dtype=np.float64)
-    i = np.searchsorted(b, np.asarray(values, dtype=np.float64), side="right") - 1
-    return np.clip(i, 0, b.size - 2).astype(np.int64)
+    i = np.asarray(np.searchsorted(b, np.asarray(values, dtype=np.float64), side="right"), dtype=np.int64) - 1
+    # (np.clip with Python-int bounds costs ~10 us a call on small arrays; this is its hot path)
+    return np.minimum(np.maximum(i, 0), b.size - 2)
 
 
 @numba.njit(cache=True, nogil=True)

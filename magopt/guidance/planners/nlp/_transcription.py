@@ -171,6 +171,19 @@ class Transcription:
         tab = problem.map.table
         self._breaks = (np.asarray(tab.bx, dtype=float), np.asarray(tab.by, dtype=float))
         self._reaches = np.array([f.reach for f in self.fields], dtype=float)[self._reach_rows]
+        # the whole-reach windows' parameters as one block: they are the first stages (the reach grows with
+        # the stage), and their break points (moved to the origin per call) sit at fixed slots of it
+        if not np.array_equal(self._reach_rows, np.arange(self._reach_rows.size)):
+            raise RuntimeError(f"whole-reach stages {self._reach_rows} do not come first")  # the reach grows with j
+        slots: tuple[list[NDArray[np.int64]], list[NDArray[np.int64]]] = ([], [])
+        off = 0
+        for row in self._reach_rows:
+            f = self.fields[int(row)]
+            slots[0].append(off + np.arange(f.nx + 1))
+            slots[1].append(off + 2 * f.nx + 1 + np.arange(f.ny + 1))
+            off += int(f.n_params)
+        self._reach_slots = tuple(np.concatenate(s) if s else np.zeros(0, dtype=np.int64) for s in slots)
+        self._reach_templates: dict[tuple[int, ...], NDArray[np.float64]] = {}
         # bound templates: turns, then [x, y, theta] per stage (positions set per call, heading free)
         self._lbx = np.concatenate([np.full(H, -phi_max), np.full(3 * H, -np.inf)])
         self._ubx = np.concatenate([np.full(H, phi_max), np.full(3 * H, np.inf)])
@@ -260,12 +273,7 @@ class Transcription:
         lbx[H::3], lbx[H + 1 :: 3] = lo[0], lo[1]
         ubx[H::3], ubx[H + 1 :: 3] = hi[0], hi[1]
         win_lo = win_hi = first = None
-        blocks: list[Any] = [None] * len(self.fields)
-        # the whole-reach windows from one cell search per axis
-        ci = locate_cells(self._breaks[0], o[0] - self._reaches)
-        cj = locate_cells(self._breaks[1], o[1] - self._reaches)
-        for n, k in enumerate(self._reach_rows):
-            blocks[k] = self.fields[k].parameters(o, o, ell, (ci[n], cj[n]))
+        blocks = [self._reach_parameters(o)]
         if self.windowed:
             if w0 is None:
                 w0 = self.guess(pose, np.zeros(H))
@@ -278,8 +286,7 @@ class Transcription:
             i0, j0 = f.centred(centres)
             first = np.full((H, 2), -1, dtype=np.int64)
             first[rows, 0], first[rows, 1] = i0, j0
-            for k, b in zip(rows, f.parameters_many(first[rows], o, ell), strict=True):
-                blocks[k] = b
+            blocks.append(f.parameters_many(first[rows], o, ell).ravel())  # the windowed stages come last
             win_lo = np.full((H, 2), -np.inf)
             win_hi = np.full((H, 2), np.inf)
             win_lo[rows], win_hi[rows] = self._window_bounds(first, o, lo, hi, lbx, ubx, rows)
@@ -294,6 +301,28 @@ class Transcription:
                 ubg[self.n_dyn] = np.inf
         self._viability_bounds(lbg, ubg, pose, goal, lo, hi, w0)
         return Context(p, lbx, ubx, lbg, ubg, win_lo, win_hi, first)
+
+    def _reach_parameters(self, o: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Parameters of the whole-reach windows from origin ``o`` (m), one block (templates cached per cells)."""
+        rows = self._reach_rows
+        if rows.size == 0:
+            return np.zeros(0)
+        # one cell search per axis (each field's window() then keeps its window inside the map)
+        ci = locate_cells(self._breaks[0], o[0] - self._reaches).tolist()
+        cj = locate_cells(self._breaks[1], o[1] - self._reaches).tolist()
+        key = (*ci, *cj)
+        t = self._reach_templates.get(key)
+        if t is None:
+            t = np.concatenate([self.fields[k].template(self.fields[k].window(o, (ci[n], cj[n])), self.ell)
+                                for n, k in enumerate(rows)])
+            if len(self._reach_templates) >= 256:
+                self._reach_templates.pop(next(iter(self._reach_templates)))
+            self._reach_templates[key] = t
+        out = t.copy()
+        sx, sy = self._reach_slots
+        out[sx] = (out[sx] - o[0]) / self.ell
+        out[sy] = (out[sy] - o[1]) / self.ell
+        return out
 
     def _viability_bounds(
         self, lbg: NDArray[np.float64], ubg: NDArray[np.float64], pose: NDArray[np.float64],

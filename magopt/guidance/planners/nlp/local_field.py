@@ -198,7 +198,7 @@ class LocalField:
             first = i - n // 2
             if n % 2 == 0:
                 first = first + (col - b[i] >= 0.5 * (b[i + 1] - b[i]))
-            out.append(np.clip(first, 0, b.size - 1 - n).astype(np.int64))
+            out.append(np.minimum(np.maximum(first, 0), b.size - 1 - n).astype(np.int64))
         return out[0], out[1]
 
     def box(self, i0: NDArray[np.int64], j0: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -239,24 +239,42 @@ class LocalField:
         ndarray, shape (n_params,)
             Break points and inverse widths per axis, then the coefficients.
         """
-        i0, j0 = self.window(center, cells)
         o = np.asarray(origin, dtype=float)
+        s = float(scale)
+        nx, ny = self.nx, self.ny
+        out = self.template(self.window(center, cells), s).copy()
+        out[: nx + 1] = (out[: nx + 1] - o[0]) / s
+        k = 2 * nx + 1
+        out[k : k + ny + 1] = (out[k : k + ny + 1] - o[1]) / s
+        return out
+
+    def template(self, first: tuple[int, int], scale: float) -> NDArray[np.float64]:
+        """:meth:`parameters` before the break points are moved to the origin (cached; do not modify).
+
+        Parameters
+        ----------
+        first : (int, int)
+            The window's first cells (:meth:`window`).
+        scale : float
+            Length unit of the NLP coordinates, metres (> 0).
+
+        Returns
+        -------
+        ndarray, shape (n_params,)
+            The break points in metres at ``[0, nx]`` and ``[2 nx + 1, 2 nx + 1 + ny]``, the rest final.
+        """
+        i0, j0 = first
         s = float(scale)
         nx, ny = self.nx, self.ny
         key = (i0, j0, s)
         template = self._blocks.get(key)
         if template is None:
-            # everything but the break points, which move with the origin
             bx = self._bx[i0 : i0 + nx + 1]
             by = self._by[j0 : j0 + ny + 1]
             c = self._coef[i0 : i0 + nx, j0 : j0 + ny].reshape(nx, 16 * ny)
             template = np.concatenate([bx, s / np.diff(bx), by, s / np.diff(by), c.ravel(order="F")])
             self._blocks[key] = template
-        out = template.copy()
-        out[: nx + 1] = (out[: nx + 1] - o[0]) / s
-        k = 2 * nx + 1
-        out[k : k + ny + 1] = (out[k : k + ny + 1] - o[1]) / s
-        return out
+        return template
 
     def parameters_many(
         self, first: NDArray[np.int64], origin: ArrayLike, scale: float

@@ -16,8 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -27,6 +26,7 @@ from magopt import _validate as v
 from magopt.errors import InvalidInputError
 from magopt.estimation.belief import Belief, ParticleBelief, as_belief
 from magopt.guidance.planners.base import Plan, Planner, PlanStatus
+from magopt.guidance.planners.nlp._candidates import Candidate, cheapest, costed
 from magopt.guidance.planners.nlp._goals import other_goal, planner_for_goal
 from magopt.guidance.planners.nlp._transcription import Context, Solve, Transcription
 from magopt.guidance.planners.nlp._viability import continued
@@ -45,19 +45,6 @@ if TYPE_CHECKING:
     from magopt.guidance.planners.dp import DPPlanner
 
 __all__ = ["NLPPlanner"]
-
-
-@dataclass(frozen=True)
-class _Candidate:
-    omega: NDArray[np.float64]
-    states: NDArray[np.float64]
-    cost: float
-    terms: Mapping[str, float]
-    source: str
-
-    @property
-    def feasible(self) -> bool:
-        return math.isfinite(self.cost)
 
 
 class NLPPlanner(Planner):
@@ -289,10 +276,8 @@ class NLPPlanner(Planner):
     # ------------------------------------------------------------------ helpers
     def _candidate(
         self, pose: NDArray[np.float64], omega: NDArray[np.float64], goal: NDArray[np.float64], source: str
-    ) -> _Candidate:
-        states = self.problem.vehicle.rollout(pose, omega)
-        cost, terms = self.problem.path_cost(states[None], goal)
-        return _Candidate(omega, states, float(cost[0]), {k: float(v[0]) for k, v in terms.items()}, source)
+    ) -> Candidate:
+        return costed(self.problem, pose, omega[None], goal, source)[0]
 
     def _pursuit(self, pose: NDArray[np.float64], n: int, goal: NDArray[np.float64]) -> NDArray[np.float64]:
         """Yaw rates of ``n`` steps of saturated goal pursuit (a guess: the box less the margin, masks ignored)."""
@@ -330,7 +315,7 @@ class NLPPlanner(Planner):
         dmax = math.radians(self.max_rate_change_deg)
         return bool(np.all(np.abs(np.diff(seq)) <= dmax * (1 + tol) + tol))
 
-    def _shifted_last(self, pose: NDArray[np.float64], goal: NDArray[np.float64]) -> _Candidate | None:
+    def _shifted_last(self, pose: NDArray[np.float64], goal: NDArray[np.float64]) -> Candidate | None:
         if self._last is None:
             return None
         om = continued(self.problem, pose, self._last[1:], self._last[-1], goal, math.radians(self.max_rate_deg))
@@ -416,12 +401,14 @@ class NLPPlanner(Planner):
 
     def _starts(
         self, pose: NDArray[np.float64], goal: NDArray[np.float64]
-    ) -> tuple[list[tuple[NDArray[np.float64], Any, Any]], _Candidate | None, Plan | None, _Candidate | None]:
-        """Return the starts ``(turns, lam_x0, lam_g0)``, the seed, the DP plan and a backup start.
+    ) -> tuple[list[tuple[NDArray[np.float64], Any, Any]], Candidate | None, Plan | None, NDArray[np.float64] | None]:
+        """Return the starts ``(turns, lam_x0, lam_g0)``, the seed, the DP plan and the guesses of a warm start.
 
         The seed is what the plan falls back to when IPOPT does worse (the DP
-        plan, or the best cheap guess); the backup is solved from (cold) when
-        the warm start ends worse than it.
+        plan, or the best cheap guess). A warm start is guarded by the cheap
+        guesses (yaw rates, one per row; ``None`` otherwise), scored with the
+        warm solve's solution in one cost call (:meth:`_guarded`): the best is
+        the seed and the backup, solved from (cold) when the warm start ends worse.
         """
         tr = self._tr
         dt = self.problem.vehicle.dt
@@ -435,22 +422,27 @@ class NLPPlanner(Planner):
         # shift: the cheap guesses (goal pursuit, constant turns), screened by their exact cost
         om = np.stack([self._pursuit(pose, tr.H, goal)]
                       + [np.full(tr.H, math.radians(a)) for a in self.multistart_actions_deg])
-        states = self.problem.vehicle.rollout(pose, om)
-        costs, terms = self.problem.path_cost(states, goal)
-        k = int(np.argmin(costs)) if np.any(np.isfinite(costs)) else 0
-        guess = _Candidate(om[k], states[k], float(costs[k]), {n: float(v[k]) for n, v in terms.items()}, "guess")
         if self._warm is None:
-            return [(om[k] * dt, None, None)], guess, None, None
+            guess = cheapest(costed(self.problem, pose, om, goal, "guess"))
+            return [(guess.omega * dt, None, None)], guess, None, None
         phi, lam_x, lam_g = tr.shift(self._warm)
         phi = continued(self.problem, pose, phi[:-1] / dt, float(phi[-1]) / dt, goal, tr.phi_max / dt) * dt
-        return [(phi, lam_x, lam_g)], guess, None, guess
+        return [(phi, lam_x, lam_g)], None, None, om
+
+    def _guarded(
+        self, pose: NDArray[np.float64], goal: NDArray[np.float64], s: Solve, guesses: NDArray[np.float64]
+    ) -> tuple[Candidate | None, Candidate]:
+        """Score a warm solve's solution (if it succeeded) and the guesses guarding it in one cost call."""
+        om = guesses if not s.success else np.concatenate([s.phi[None] / self.problem.vehicle.dt, guesses])
+        cands = costed(self.problem, pose, om, goal, ["nlp"] * int(s.success) + ["guess"] * guesses.shape[0])
+        return (cands[0] if s.success else None), cheapest(cands[int(s.success):])
 
     def _fallback(
-        self, pose: NDArray[np.float64], goal: NDArray[np.float64], seed: _Candidate | None, have_dp: bool
-    ) -> tuple[_Candidate, PlanStatus]:
+        self, pose: NDArray[np.float64], goal: NDArray[np.float64], seed: Candidate | None, have_dp: bool
+    ) -> tuple[Candidate, PlanStatus]:
         """Pick the cheapest of the DP seed, the shifted previous plan and (if needed) a DP plan."""
         pool = [c for c in (seed, self._shifted_last(pose, goal)) if c is not None]
-        dp_cand: _Candidate | None = seed if have_dp else None
+        dp_cand: Candidate | None = seed if have_dp else None
         if not have_dp and not any(c.feasible for c in pool):
             om, _ = self._dp_plan(pose, goal)
             dp_cand = self._candidate(pose, om, goal, "dp")
@@ -504,9 +496,10 @@ class NLPPlanner(Planner):
         # per start when windowed (windows around it) or with terminal viability (the side it favours)
         ctx = None if (tr.windowed or prob.turn_rate is not None) else tr.context(pose, g, phi_prev)
 
-        starts, seed, dp_plan, backup = self._starts(pose, g)
+        starts, seed, dp_plan, guesses = self._starts(pose, g)
+        backup: Candidate | None = None  # with a warm start: the best guess, known after the first solve
         warm = starts[0][1] is not None
-        best: _Candidate | None = None
+        best: Candidate | None = None
         best_solve: Solve | None = None
         last: Solve | None = None
         iters = 0
@@ -526,10 +519,14 @@ class NLPPlanner(Planner):
             last = s
             iters += n_it
             solver_time += wall
-            if s.success:
+            cand = None
+            if guesses is not None:  # the warm solve: its solution and the guesses guarding it, scored together
+                cand, seed = self._guarded(pose, g, s, guesses)
+                backup, guesses = seed, None
+            elif s.success:
                 cand = self._candidate(pose, s.phi / veh.dt, g, "nlp")
-                if cand.feasible and (best is None or cand.cost < best.cost):
-                    best, best_solve, best_pinned, best_active = cand, s, pinned, still
+            if cand is not None and cand.feasible and (best is None or cand.cost < best.cost):
+                best, best_solve, best_pinned, best_active = cand, s, pinned, still
             if not pending and backup is not None and (
                 best is None or best.cost > backup.cost + 1e-9 * (1.0 + abs(backup.cost))
             ):
