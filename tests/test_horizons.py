@@ -57,7 +57,9 @@ def _runs(tasks: list[tuple[str, str, int, float, int, str]]) -> list[Run]:
 
 
 # measured on 2026-12-15 (README, "Horizons with goal_term='route'"): with the route the NLP's benefit
-# falls by one to seven points from H = 5, significantly on these two maps (strict: a fix must say so)
+# falls by one to seven points from H = 5, significantly on these two maps (strict: a fix must say so).
+# DP at H = 10 shows the same fall on the real window (README, "The shrink belongs to the horizon"):
+# the cost's long horizons, not the NLP, lose the benefit
 _SHRINKS = pytest.mark.xfail(strict=True, reason="route: the NLP's benefit at H >= 10 is a few points below H = 5's")
 _KNOWN = {("route", "nlp", "gaussian"), ("route", "nlp", "field")}
 CASES = [
