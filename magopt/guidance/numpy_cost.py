@@ -208,13 +208,11 @@ def goal_cost(problem: GuidanceProblem, states: ArrayLike, goal: ArrayLike | Non
     if not problem.normalize:
         return _goal_part(problem, st, g, gw, None, None)
     d = norm.distance(st[:, :, :2], g, problem.normalization.step_length)
-    return _goal_part(problem, st, g, gw, d, _arrival(problem, d))
+    return _goal_part(problem, st, g, gw, d, _arrival(problem, d) if problem.arrival else None)
 
 
-def _arrival(problem: GuidanceProblem, d: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """Return the arrival weights ``a_j`` of stages ``1 .. n`` from distances ``d`` (B, n + 1), or ``None``."""
-    if not problem.arrival:
-        return None
+def _arrival(problem: GuidanceProblem, d: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Return the arrival weights ``a_j`` of stages ``1 .. n`` from distances ``d`` (B, n + 1), metres."""
     return norm.arrival_weight(d[:, 1:], float(problem.goal_radius), problem.normalization.step_length)  # type: ignore[arg-type]
 
 
@@ -261,9 +259,7 @@ def travelling(
     st = np.asarray(states, dtype=float)
     if not problem.arrival:
         return np.ones(st.shape[:2], dtype=float)[:, 1:]
-    ell = problem.normalization.step_length
-    d = norm.distance(st[:, 1:, :2], problem.goal_for(goal), ell)
-    return norm.arrival_weight(d, float(problem.goal_radius), ell)  # type: ignore[arg-type]
+    return _arrival(problem, norm.distance(st[:, :, :2], problem.goal_for(goal), problem.normalization.step_length))
 
 
 def stage_terms(
@@ -333,7 +329,7 @@ def path_cost(
     gw, iw = stage_weights(problem, h)
     # the distances and arrival weights once, for the goal term and the information term
     d = norm.distance(st[:, :, :2], g, nz.step_length) if problem.normalize else None
-    arrived = None if d is None else _arrival(problem, d)  # (arrival implies normalize)
+    arrived = _arrival(problem, d) if d is not None and problem.arrival else None  # (arrival implies normalize)
     goal_t = _goal_part(problem, st, g, gw, d, arrived)
     ok = problem.feasible(st, g) if check_feasible else np.ones(b, dtype=bool)
     if problem.w_obs > 0:
