@@ -83,7 +83,7 @@ def add_problem_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--actions", type=floats, default=None, help="yaw rates in deg/s, comma-separated")
     p.add_argument("--metric", default="neg_logdet", choices=METRICS,
-                   help="Grammian metric (default neg_logdet; see magopt.guidance.metrics)")
+                   help="information metric (default neg_logdet; see magopt.guidance.metrics)")
     p.add_argument("--steps", type=int, default=None, help="maximum steps (default: 3x the straight-line steps)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     # --- issue 11B: presets and the magnetometer rate (flags left at their defaults take the preset's values)

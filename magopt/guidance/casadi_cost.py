@@ -18,13 +18,14 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from magopt._validate import position
 from magopt.errors import InvalidInputError
-from magopt.guidance import metrics, route
+from magopt.guidance import metrics, numpy_cost, route
 from magopt.guidance import normalization as norm
 
 if TYPE_CHECKING:
@@ -68,7 +69,7 @@ def stage_terms(
         Scalars.
     """
     if not problem.stage_additive:
-        raise InvalidInputError("metric 'fisher' is accumulated over the path; use casadi_path_cost")
+        raise InvalidInputError(f"metric {problem.metric!r} is accumulated over the path; use casadi_path_cost")
     g = _goal(problem, goal)
     nz = problem.normalization
     if problem.normalize:
@@ -125,7 +126,7 @@ def _travelling(problem: GuidanceProblem, pose: Any, g: Any) -> Any:
     return norm.casadi_arrival_weight(norm.casadi_distance(pose, g, ell), float(problem.goal_radius), ell)  # type: ignore[arg-type]
 
 
-def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None) -> tuple[Any, dict[str, Any]]:
+def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None, cov: Any = None) -> tuple[Any, dict[str, Any]]:
     """Return the cost of a symbolic path (CasADi face of :meth:`GuidanceProblem.path_cost`), any metric.
 
     Parameters
@@ -137,6 +138,9 @@ def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None) -> tuple[
     goal : casadi.MX or array_like, shape (2,), optional
         Goal; default the problem's. With ``goal_term="route"`` the route
         field is the numeric goal's, or the problem's goal's for a symbolic one.
+    cov : casadi.MX or array_like, shape (3,) or (2, 2), optional
+        ``"belief_trace"``: the planning position covariance, m^2 (``[pxx, pxy, pyy]``
+        when symbolic); default :func:`~magopt.guidance.numpy_cost.planning_cov` of ``None``.
 
     Returns
     -------
@@ -169,6 +173,14 @@ def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None) -> tuple[
         p = 1.0 / nz.prior_std**2
         F = ca.DM.eye(2) * p
         fac: Any = 0.0 if problem.normalize else problem.w_obs
+        btrace = problem.metric == "belief_trace"
+        trace_state: tuple[Any, Any, Any] = (0.0, 0.0, 0.0)
+        if btrace:
+            trace_state, t0 = _trace_start(problem, cov)
+            q = numpy_cost.process_variance(problem)
+            s2 = float(problem.sigma) ** 2
+            gradient = _gradient_function(problem)
+        a = None
         for j in range(1, n1):
             if problem.normalize:
                 ell = nz.step_length
@@ -182,10 +194,17 @@ def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None) -> tuple[
                 goal_t = goal_t + float(gw[j - 1]) * gt
             else:
                 goal_t = goal_t + float(gw[j - 1]) * ((states[0, j] - g[0]) ** 2 + (states[1, j] - g[1]) ** 2)
-            F = F + problem.casadi_information()(states[0:2, j])
-        val = metrics.trace_inverse(F[0, 0], 0.5 * (F[0, 1] + F[1, 0]), F[1, 1])
-        z = (val - nz.info_center) / nz.info_scale
-        obs_t = fac * norm.casadi_squash(z, problem.squashed)
+            if btrace:
+                gx, gy = gradient(states[0:2, j])
+                trace_state = metrics.trace_update(*trace_state, gx, gy, q, s2)
+                r = (trace_state[0] + trace_state[2]) / (t0 + 2.0 * q * j) - 1.0
+                obs_t = obs_t + float(iw[j - 1]) * (1.0 if a is None else a) * r
+            else:
+                F = F + problem.casadi_information()(states[0:2, j])
+        if not btrace:
+            val = metrics.trace_inverse(F[0, 0], 0.5 * (F[0, 1] + F[1, 0]), F[1, 1])
+            z = (val - nz.info_center) / nz.info_scale
+            obs_t = fac * norm.casadi_squash(z, problem.squashed)
     if route.uses_route(problem):
         # the field belongs to a numeric goal: a symbolic one is taken to be the problem's
         e = route.field(problem, None if isinstance(goal, (ca.MX, ca.SX)) else goal).casadi()
@@ -193,6 +212,33 @@ def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None) -> tuple[
     if problem.w_obs == 0:
         obs_t = ca.MX(0)
     return goal_t + obs_t, {"goal": goal_t, "obs": obs_t}
+
+
+def _trace_start(problem: GuidanceProblem, cov: Any) -> tuple[tuple[Any, Any, Any], Any]:
+    """``(pxx, pxy, pyy)`` of the planning covariance and its trace (numeric or symbolic)."""
+    import casadi as ca
+
+    if isinstance(cov, (ca.MX, ca.SX)):
+        if int(cov.numel()) != 3:
+            raise InvalidInputError(f"a symbolic cov must hold [pxx, pxy, pyy] (3 entries), got {cov.shape}")
+        sym: Any = cov
+        return (sym[0], sym[1], sym[2]), sym[0] + sym[2]
+    c = numpy_cost.planning_cov(problem, cov)
+    return (float(c[0, 0]), float(c[0, 1]), float(c[1, 1])), float(c[0, 0] + c[1, 1])
+
+
+def _gradient_function(problem: GuidanceProblem) -> Callable[[Any], tuple[Any, Any]]:
+    """``p (2,) -> (dh/dx, dh/dy)`` of the problem's CasADi field, nT/m."""
+    import casadi as ca
+
+    p = ca.MX.sym("p", 2)
+    fn = ca.Function("grad_h", [p], [ca.gradient(problem.casadi_field()(p), p)])
+
+    def grad(x: Any) -> tuple[Any, Any]:
+        g = fn(x)
+        return g[0], g[1]
+
+    return grad
 
 
 def horizon_cost(problem: GuidanceProblem, x0: Any, omegas: Any, goal: Any = None) -> tuple[Any, dict[str, Any]]:

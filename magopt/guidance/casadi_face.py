@@ -64,7 +64,7 @@ class CasadiFace:
             See :func:`magopt.guidance.objectives.casadi_grammian_function`.
         """
         if not _p(self).stage_additive:
-            raise InvalidInputError("metric 'fisher' has no per-pose Grammian metric; use casadi_path_cost")
+            raise InvalidInputError(f"metric {_p(self).metric!r} has no per-pose Grammian metric; use casadi_path_cost")
         return _p(self)._casadi_obs
 
     def casadi_information(self) -> casadi.Function:
@@ -113,7 +113,7 @@ class CasadiFace:
         """
         return casadi_cost.stage_cost(_p(self), pose_prev, pose, goal, j)
 
-    def casadi_path_cost(self, states: Any, goal: Any = None) -> tuple[Any, dict[str, Any]]:
+    def casadi_path_cost(self, states: Any, goal: Any = None, cov: Any = None) -> tuple[Any, dict[str, Any]]:
         """Return the cost of a symbolic path ``(3, H + 1)`` (CasADi face of :meth:`path_cost`), any metric.
 
         Parameters
@@ -122,6 +122,8 @@ class CasadiFace:
             Poses along the path, m and rad.
         goal : casadi.MX or array_like, shape (2,), optional
             Goal, metres (the problem's goal when ``None``).
+        cov : casadi.MX or array_like, optional
+            ``"belief_trace"``'s planning covariance, m^2 (see :func:`magopt.guidance.casadi_cost.path_cost`).
 
         Returns
         -------
@@ -130,7 +132,7 @@ class CasadiFace:
         terms : dict
             The weighted terms by name (see :func:`magopt.guidance.casadi_cost.path_cost`).
         """
-        return casadi_cost.path_cost(_p(self), states, goal)
+        return casadi_cost.path_cost(_p(self), states, goal, cov)
 
     def casadi_horizon_cost(self, x0: Any, omegas: Any, goal: Any = None) -> tuple[Any, dict[str, Any]]:
         """Return the cost of a symbolic yaw-rate sequence from a start pose (single shooting).
@@ -143,6 +145,8 @@ class CasadiFace:
             Yaw rates, rad/s.
         goal : casadi.MX or array_like, shape (2,), optional
             Goal, metres (the problem's goal when ``None``).
+        cov : casadi.MX or array_like, optional
+            ``"belief_trace"``'s planning covariance, m^2 (see :func:`magopt.guidance.casadi_cost.path_cost`).
 
         Returns
         -------

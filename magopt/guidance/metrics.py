@@ -12,6 +12,9 @@ All metrics are *costs* (smaller is better). With ``O_G = [[a, b], [b, d]]``,
   is differentiable at isotropic points;
 * ``"fisher"`` — accumulated over a path (see :func:`fisher_metric`): the
   Cramér-Rao bound ``trace(F^-1)``, m^2.
+* ``"belief_trace"`` — the predicted position covariance along a path, from
+  the planning belief's covariance (:func:`trace_update`, :func:`belief_trace_ratios`):
+  each stage's share ``trace(P_j) / trace(P_0 + j Q) - 1`` in ``[-1, 0]``.
 
 The formula is written once (:func:`_grammian_metric`, with the free names
 ``log`` and ``sqrt``) and bound to numpy's functions (:func:`metric_value`),
@@ -52,6 +55,7 @@ __all__ = [
     "GRAMMIAN_METRICS",
     "METRICS",
     "MIN_EIG_SMOOTH",
+    "belief_trace_ratios",
     "casadi_metric",
     "check_metric",
     "fisher_metric",
@@ -63,10 +67,12 @@ __all__ = [
     "regularization",
     "trace_inverse",
     "trace_inverse_kernel",
+    "trace_update",
+    "trace_update_kernel",
 ]
 
 #: Names of the information metrics (see the module notes).
-METRICS: tuple[str, ...] = ("inv_det", "neg_logdet", "trace_inv", "min_eig", "fisher")
+METRICS: tuple[str, ...] = ("inv_det", "neg_logdet", "trace_inv", "min_eig", "fisher", "belief_trace")
 #: Metrics of the per-pose observability Grammian (stage-additive over a horizon).
 GRAMMIAN_METRICS: tuple[str, ...] = ("inv_det", "neg_logdet", "trace_inv", "min_eig")
 #: Relative smoothing of the square root in ``"min_eig"``: ``(MIN_EIG_SMOOTH * sqrt(eps))^2`` is added under it.
@@ -356,3 +362,88 @@ def fisher_metric(F: ArrayLike, prior_std: float) -> NDArray[np.float64]:
     p = 1.0 / float(prior_std) ** 2
     b = 0.5 * (f[..., 0, 1] + f[..., 1, 0])
     return trace_inverse(f[..., 0, 0] + p, b, f[..., 1, 1] + p)  # type: ignore[no-any-return]
+
+
+def trace_update(a: Any, b: Any, d: Any, gx: Any, gy: Any, q: float, s2: float) -> tuple[Any, Any, Any]:
+    """One stage of the ``"belief_trace"`` covariance: a process-noise step, then one reading.
+
+    ``P^- = P + q I``, then the linearised reading update (Sherman-Morrison form of
+    ``((P^-)^-1 + g g^T / s2)^-1``): ``P^+ = P^- - P^- g g^T P^- / (s2 + g^T P^- g)``.
+    Plain arithmetic, so numpy arrays, CasADi expressions and compiled callers
+    (:data:`trace_update_kernel`) share it.
+
+    Parameters
+    ----------
+    a, b, d : float, ndarray or casadi expression
+        ``P = [[a, b], [b, d]]``, the position covariance before the stage, m^2.
+    gx, gy : float, ndarray or casadi expression
+        The map's gradient at the stage's position, nT/m.
+    q : float
+        Position process-noise variance per step and axis, m^2.
+    s2 : float
+        Reading noise variance, nT^2 (> 0).
+
+    Returns
+    -------
+    tuple
+        ``(a, b, d)`` of ``P^+``, m^2.
+
+    Examples
+    --------
+    >>> [round(float(v), 6) for v in trace_update(1.0, 0.0, 1.0, 10.0, 0.0, 0.0, 100.0)]
+    [0.5, 0.0, 1.0]
+    """
+    a = a + q
+    d = d + q
+    u1 = a * gx + b * gy
+    u2 = b * gx + d * gy
+    den = s2 + gx * u1 + gy * u2
+    return a - u1 * u1 / den, b - u1 * u2 / den, d - u2 * u2 / den
+
+
+#: :func:`trace_update` compiled by numba (inlined into compiled callers).
+trace_update_kernel = numba.njit(cache=True, nogil=True, inline="always")(trace_update)
+
+
+def belief_trace_ratios(grad: ArrayLike, cov: ArrayLike, q: float, s2: float) -> NDArray[np.float64]:
+    """Stage terms of ``"belief_trace"``: ``trace(P_j) / trace(P_0 + j q I) - 1`` along paths.
+
+    ``P_j`` follows :func:`trace_update` from ``P_0 = cov``; the denominator is
+    the trace the same stages reach without a reading, so each term lies in
+    ``[-1, 0]`` (``0``: the reading taught nothing; ``-1``: the position is known)
+    whatever the map's units, the belief's size or the stage.
+
+    Parameters
+    ----------
+    grad : array_like, shape (B, H, 2)
+        The map's gradient at stages ``1 .. H`` of each path, nT/m.
+    cov : array_like, shape (2, 2)
+        The planning belief's position covariance ``P_0``, m^2 (positive definite,
+        or ``q > 0``).
+    q : float
+        Position process-noise variance per step and axis, m^2.
+    s2 : float
+        Reading noise variance, nT^2 (> 0).
+
+    Returns
+    -------
+    ndarray, shape (B, H)
+        The terms.
+
+    Examples
+    --------
+    >>> r = belief_trace_ratios(np.array([[[10.0, 0.0], [0.0, 0.0]]]), np.eye(2), 0.0, 100.0)
+    >>> np.round(r, 6).tolist()
+    [[-0.25, -0.25]]
+    """
+    g = np.asarray(grad, dtype=float)
+    c = np.asarray(cov, dtype=float)
+    a = np.full(g.shape[0], c[0, 0])
+    b = np.full(g.shape[0], 0.5 * (c[0, 1] + c[1, 0]))
+    d = np.full(g.shape[0], c[1, 1])
+    out = np.empty(g.shape[:2])
+    t0 = float(c[0, 0] + c[1, 1])
+    for j in range(g.shape[1]):
+        a, b, d = trace_update(a, b, d, g[:, j, 0], g[:, j, 1], float(q), float(s2))
+        out[:, j] = (a + d) / (t0 + 2.0 * float(q) * (j + 1)) - 1.0
+    return out

@@ -69,9 +69,10 @@ class CostNormalization:
     step_length : float
         ``l = V dt``, metres; the goal term is divided by it.
     info_center : float
-        Median of the metric over the map lattice (0 when not normalised).
+        Median of the metric over the map lattice (0 when not normalised, and for the
+        scale-free ``"belief_trace"``).
     info_scale : float
-        Interquartile range of the metric over the lattice (1 when not normalised).
+        Interquartile range of the metric over the lattice (1 when not normalised, or ``"belief_trace"``).
     eps : float
         Grammian determinant regularisation, (nT/m)^4 (:func:`magopt.guidance.metrics.regularization`),
         computed even when not normalising.
@@ -178,16 +179,18 @@ def cost_normalization(
     CostNormalization
         The constants.
     """
+    # "belief_trace" is scale-free as it stands (terms in [-1, 0]): only eps and the per-pose statistics
     st = obj.info_statistics(
-        m, metric, speed=vehicle.speed, dt=vehicle.dt, order=int(lie_order), sigma=float(sigma),
+        m, "neg_logdet" if metric == "belief_trace" else metric, speed=vehicle.speed, dt=vehicle.dt,
+        order=int(lie_order), sigma=float(sigma),
         prior_std=float(prior_std), horizon=int(horizon), bounds=bounds, relative_eps=float(regularization),
     )
     ell = vehicle.step_length
-    if metric == "fisher":
+    if metric in ("fisher", "belief_trace"):
         pm, pi = _single_reading_statistics(m, bounds, sigma, float(prior_std))
     else:
         pm, pi = st.center, st.scale
-    if not normalize:
+    if not normalize or metric == "belief_trace":
         return CostNormalization(ell, 0.0, 1.0, st.eps, float(prior_std), 0, pm, pi)
     return CostNormalization(ell, st.center, st.scale, st.eps, float(prior_std), st.samples, pm, pi)
 

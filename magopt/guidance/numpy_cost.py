@@ -30,7 +30,14 @@ weights mean the same on any map, speed and noise level:
   the linear standardised value). For ``"fisher"``, whose value belongs to
   the whole path, the single term is ``sum_j info_w[j] a_j * tanh((m(path) -
   median) / IQR)`` with the statistics taken over straight ``H``-step paths
-  (``a_j = 1`` unless the mission arrives, below).
+  (``a_j = 1`` unless the mission arrives, below). For ``"belief_trace"`` the
+  term of stage ``j`` is ``I_j = trace(P_j) / trace(P_0 + j Q) - 1`` in ``[-1, 0]``,
+  ``P_j`` the position covariance predicted along the path from the planning
+  belief's (:func:`planning_cov`) with the vehicle's process noise ``Q`` and one
+  linearised reading per stage (:func:`magopt.guidance.metrics.trace_update`):
+  scale-free as it stands (no lattice statistics, no ``tanh``), it has
+  diminishing returns (a second pass over a feature teaches less than the first)
+  and it knows the timing (a reading early lowers every later stage's trace).
 
 ``info_w[j] = W_obs``. The goal weights depend on ``goal_term``:
 
@@ -117,7 +124,7 @@ one of the two circles lies in the box (:func:`turn_circles`, :func:`viable`).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -134,6 +141,8 @@ __all__ = [
     "TO_GO_INFORMATION",
     "goal_cost",
     "path_cost",
+    "planning_cov",
+    "process_variance",
     "stage_terms",
     "stage_weights",
     "travelling",
@@ -282,7 +291,9 @@ def stage_terms(
         ``G`` and ``I``.
     """
     if not problem.stage_additive:
-        raise InvalidInputError("metric 'fisher' is accumulated over the path; use path_cost / casadi_path_cost")
+        raise InvalidInputError(
+            f"metric {problem.metric!r} is accumulated over the path; use path_cost / casadi_path_cost"
+        )
     g = problem.goal_for(goal)
     prev = as_poses(pose_prev, "pose_prev")
     cur = as_poses(pose, "pose")
@@ -297,7 +308,8 @@ def stage_terms(
 
 
 def path_cost(
-    problem: GuidanceProblem, states: ArrayLike, goal: ArrayLike | None = None, check_feasible: bool = True
+    problem: GuidanceProblem, states: ArrayLike, goal: ArrayLike | None = None, check_feasible: bool = True,
+    cov: Any = None,
 ) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]]]:
     """Return the cost of predicted paths ``(B, H + 1, 3)`` (:meth:`GuidanceProblem.path_cost`).
 
@@ -311,6 +323,8 @@ def path_cost(
         Goal override, metres.
     check_feasible : bool
         Give infeasible paths an infinite cost.
+    cov : Belief or array_like, shape (2, 2) or (3, 3), optional
+        Planning position covariance of ``"belief_trace"``, m^2 (:func:`planning_cov`).
 
     Returns
     -------
@@ -338,6 +352,12 @@ def path_cost(
         if problem.stage_additive:
             vals = problem.metric_values(stage).reshape(b, h)
             obs = (a * problem.squash_term((vals - nz.info_center) / nz.info_scale)) @ iw
+        elif problem.metric == "belief_trace":
+            gr, _ = norm.clamped_derivatives(problem.map, stage[:, :2])
+            ratios = metrics.belief_trace_ratios(
+                gr.reshape(b, h, 2), planning_cov(problem, cov), process_variance(problem), float(problem.sigma) ** 2
+            )
+            obs = (a * ratios) @ iw
         else:
             gr, _ = norm.clamped_derivatives(problem.map, stage[:, :2])
             info = np.einsum("ni,nj->nij", gr, gr) / float(problem.sigma) ** 2
@@ -349,6 +369,58 @@ def path_cost(
     obs = np.where(ok, obs, np.inf)
     cost = np.where(ok, goal_t + obs, np.inf)
     return cost, {"goal": goal_t, "obs": obs}
+
+
+def process_variance(problem: GuidanceProblem) -> float:
+    """Position process-noise variance per step and axis of ``"belief_trace"``, m^2 (the vehicle's ``sigma_xy^2``).
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        The formulation.
+
+    Returns
+    -------
+    float
+        ``q``.
+    """
+    return float(problem.vehicle.noise_std[0]) ** 2
+
+
+def planning_cov(problem: GuidanceProblem, cov: Any = None) -> NDArray[np.float64]:
+    """Return the planning position covariance of ``"belief_trace"``, m^2.
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        The formulation (its ``prior_std``).
+    cov : Belief or array_like, shape (2, 2) or (3, 3), optional
+        A belief (its ``cov``) or a covariance (the position block is used). ``None``,
+        or a covariance whose trace is not positive (a point belief), gives
+        ``prior_std^2 I``.
+
+    Returns
+    -------
+    ndarray, shape (2, 2)
+        Symmetric, finite.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``cov`` is not finite or has a wrong shape.
+    """
+    prior = float(problem.normalization.prior_std) ** 2 * np.eye(2)
+    if cov is None:
+        return prior
+    c = np.asarray(getattr(cov, "cov", cov), dtype=float)
+    if c.ndim != 2 or c.shape[0] != c.shape[1] or c.shape[0] not in (2, 3):
+        raise InvalidInputError(f"cov must be a (2, 2) or (3, 3) covariance (m^2), got shape {c.shape}")
+    c = c[:2, :2]
+    if not np.all(np.isfinite(c)):
+        raise InvalidInputError(f"cov must be finite, got {c.tolist()}")
+    if c[0, 0] + c[1, 1] <= 0.0:
+        return prior
+    return 0.5 * (c + c.T)
 
 
 def turn_circles(

@@ -73,10 +73,10 @@ class GuidanceProblem(CasadiFace):
     horizon : int
         Planning horizon in steps (>= 1). Paper: 5.
     metric : str
-        Information metric of the Grammian, one of :data:`METRICS`.
+        Information metric, one of :data:`METRICS`: of the Grammian, or along the path
+        (``"belief_trace"``: the predicted covariance from the belief, :mod:`magopt.guidance.numpy_cost`).
     sigma : float
-        Magnetometer noise standard deviation, nT (> 0), used by the Fisher metric
-        and by filters built from the problem. Paper: 100.
+        Magnetometer noise standard deviation, nT (> 0), of the path metrics and of filters built from it. Paper: 100.
     goal_radius : float or None
         Arrival radius, metres; ``None`` means the larger map spacing.
     margin : float or None
@@ -90,8 +90,8 @@ class GuidanceProblem(CasadiFace):
         Number of Lie-derivative rows of the observability matrix, 1 or 2;
         2 is the paper's zeroth and first order.
     prior_std : float or None
-        Prior position standard deviation of the ``"fisher"`` metric, metres;
-        ``None`` means the larger map spacing.
+        Prior position standard deviation of ``"fisher"`` (and ``"belief_trace"`` planned from a
+        pose), metres; ``None`` means the larger map spacing.
     regularization : float or None
         Grammian determinant regularisation relative to its median over the
         map (> 0), see :func:`magopt.guidance.objectives.regularization`.
@@ -347,8 +347,8 @@ class GuidanceProblem(CasadiFace):
 
     @property
     def stage_additive(self) -> bool:
-        """Whether the cost is a sum of stage costs (every metric but ``"fisher"``)."""
-        return self.metric != "fisher"
+        """Whether the cost is a sum of per-pose stage costs (the Grammian metrics, not the path metrics)."""
+        return self.metric in obj.GRAMMIAN_METRICS
 
     # ---------------------------------------------------------------- numpy face
     def _derivatives(self, xy: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -365,13 +365,12 @@ class GuidanceProblem(CasadiFace):
         Returns
         -------
         ndarray, shape (N,)
-            The Grammian metric; for ``"fisher"`` the bound after a single
-            reading at each pose.
+            The Grammian metric; for the path metrics the bound after one reading at each pose.
         """
         p = as_poses(poses)
         nz = self.normalization
         g, h = self._derivatives(p[:, :2])
-        if self.metric == "fisher":
+        if not self.stage_additive:  # the bound after one reading
             info = np.einsum("ni,nj->nij", g, g) / float(self.sigma) ** 2
             return obj.fisher_metric(info, nz.prior_std)
         rows = obj.rows_from_derivatives(g, h, p[:, 2], self.vehicle.step_length, int(self.lie_order))
@@ -465,7 +464,7 @@ class GuidanceProblem(CasadiFace):
         Raises
         ------
         InvalidInputError
-            For ``metric="fisher"``, which is not stage-additive (use :meth:`path_cost`).
+            For the path metrics (``"fisher"``, ``"belief_trace"``; use :meth:`path_cost`).
         """
         return numpy_cost.stage_terms(self, pose_prev, pose, goal)
 
@@ -490,7 +489,7 @@ class GuidanceProblem(CasadiFace):
         return np.asarray(ok if self.turn_rate is None else ok & numpy_cost.viable_paths(self, st, goal))
 
     def path_cost(
-        self, states: ArrayLike, goal: ArrayLike | None = None, check_feasible: bool = True
+        self, states: ArrayLike, goal: ArrayLike | None = None, check_feasible: bool = True, cov: Any = None
     ) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]]]:
         """Cost of predicted paths (numpy face), vectorised over a batch.
 
@@ -505,6 +504,8 @@ class GuidanceProblem(CasadiFace):
             Give infeasible paths an infinite cost (default). ``False``
             evaluates every path, positions clamped to the grid (used for
             belief samples whose feasibility is not the question).
+        cov : Belief or array_like, shape (2, 2) or (3, 3), optional
+            ``"belief_trace"``'s planning covariance, m^2 (:func:`~magopt.guidance.numpy_cost.planning_cov`).
 
         Returns
         -------
@@ -514,7 +515,7 @@ class GuidanceProblem(CasadiFace):
             ``"goal"`` and ``"obs"``, weighted, summing to ``cost`` (``"obs"``
             is ``inf`` for infeasible paths).
         """
-        return numpy_cost.path_cost(self, states, goal, check_feasible)
+        return numpy_cost.path_cost(self, states, goal, check_feasible, cov)
 
     def goal_cost(self, states: ArrayLike, goal: ArrayLike | None = None) -> NDArray[np.float64]:
         """Weighted goal term of paths, ``path_cost(states)[1]["goal"]`` without the feasibility check.

@@ -14,7 +14,10 @@ around masked cells). An edge of length ``L`` costs what the stages of the
 horizon cost per step, ``(L / l) (W_goal + W_obs (1 + I))`` with ``I`` the
 squashed, standardised metric at the edge's midpoint, heading along the edge
 (``l = V dt``; with ``squash=False`` ``I`` is clipped at -1, so no edge costs
-less than ``W_goal L / l``). Solved twice from the goal disk with scipy's Dijkstra, with that
+less than ``W_goal L / l``; for ``metric="belief_trace"``, whose terms belong to
+a path and a belief, ``I`` is the squashed per-pose level
+:meth:`~magopt.guidance.problem.GuidanceProblem.information_level`).
+Solved twice from the goal disk with scipy's Dijkstra, with that
 ``I`` (``V_I``) and with ``I = 0`` (``V_0``, the lattice's own distance), the field
 is::
 
@@ -271,7 +274,10 @@ def build(problem: GuidanceProblem, goal: ArrayLike | None = None) -> RouteField
         xa, ya, xb, yb = X[sa][keep], Y[sa][keep], X[sb][keep], Y[sb][keep]
         mid = np.column_stack([0.5 * (xa + xb), 0.5 * (ya + yb), np.arctan2(yb - ya, xb - xa)])
         keep_mid = problem.inside(mid[:, :2])
-        z = (problem.metric_values(mid[keep_mid]) - nz.info_center) / nz.info_scale
+        if problem.metric == "belief_trace":  # a path metric without lattice statistics: the per-pose level
+            z = problem.information_level(mid[keep_mid])
+        else:
+            z = (problem.metric_values(mid[keep_mid]) - nz.info_center) / nz.info_scale
         rows.append(idx[sa][keep][keep_mid])
         cols.append(idx[sb][keep][keep_mid])
         lens.append(np.hypot(xb - xa, yb - ya)[keep_mid] / ell)

@@ -26,7 +26,7 @@ Searches (all exact):
   the information term is large and flat (the vehicle circling an informative
   spot), where it can approach the full tree.
 * ``"auto"`` (default) — ``"full"`` up to 5^4 leaves, else ``"pruned"`` (up
-  to 5^6 leaves with ``metric="fisher"`` or ``belief_mode="expected"``, where
+  to 5^6 leaves with the path metrics ``"fisher"``, ``"belief_trace"`` or ``belief_mode="expected"``, where
   the bound costs more than it saves on small trees). Measured on every
   built-in map, a rough masked map and a real survey window: from the mean
   with a Grammian metric the pruned search takes 0.8-1.1x the full one's time
@@ -41,7 +41,10 @@ depth-first search of the same tree and a naive recursion.
 The ``"fisher"`` metric, whose value belongs to the whole path, is carried
 along the tree as accumulated information per node; its pruning bound adds, for
 every remaining reading, the largest ``|grad h|^2 / sigma^2`` in the reachable
-region (the bound is monotone in information).
+region (the bound is monotone in information). ``"belief_trace"`` carries the
+predicted covariance per node (three numbers) from the belief's, and bounds
+every remaining stage by the covariance that readings of that largest
+information in every direction would leave (Loewner order).
 
 Belief modes: ``"mean"`` (the paper) plans from the belief mean;
 ``"expected"`` minimises the cost averaged over ``samples`` poses drawn from

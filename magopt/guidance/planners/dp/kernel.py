@@ -30,7 +30,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from magopt.guidance.metrics import metric_kernel, trace_inverse_kernel
+from magopt.guidance.metrics import metric_kernel, trace_inverse_kernel, trace_update_kernel
 from magopt.guidance.planners.steering import unicycle_step
 from magopt.maps._bicubic import eval_point, in_valid_cell, locate, value_point
 
@@ -52,6 +52,7 @@ def search(  # pragma: no cover - compiled
     arrival: bool, radius: float,
     vb: _F, vh: float, va: float, vfar: float,
     etab: tuple[Any, ...], eb: _F, elow: _F, ew: float,
+    btrace: bool, bt0: _F, bq: float,
 ) -> tuple[NDArray[np.int64], float, float, float, int, int]:
     """Depth-first exact search over every option of the planner (compiled).
 
@@ -134,6 +135,14 @@ def search(  # pragma: no cover - compiled
         stacked on those of the rest of the way's cost (rows ``H + 1 ..``:
         :meth:`~magopt.guidance.route.RouteField.lower` weighted by ``gw[H - 1]`` and ``ew``),
         ``ew = W_obs`` (0: no route term).
+    btrace : bool
+        The ``"belief_trace"`` metric: each stage's term ``trace(P_j) / (trace(P_0) + 2 j bq) - 1``
+        (:func:`~magopt.guidance.metrics.trace_update`, readings of variance ``1 / sig2inv``), its
+        pruning bound every remaining reading at ``g2max`` in every direction.
+    bt0 : ndarray, shape (3,)
+        ``P_0`` as ``[pxx, pxy, pyy]``, m^2.
+    bq : float
+        Position process-noise variance per step and axis, m^2.
 
     Viability (arrived at a stage, or a terminal turning circle inside) is checked on the mean
     track (track 0), as the feasibility.
@@ -181,6 +190,13 @@ def search(  # pragma: no cover - compiled
             e0[t] = value_point(*etab, qx, min(max(starts[t, 1], eb[2]), eb[3]))  # type: ignore[call-arg]
     masked = lookup[7]
     fst = np.zeros((H + 1, n_t, 3))  # accumulated reading information per track (fisher)
+    bts = np.zeros((H + 1, n_t, 3))  # predicted covariance [pxx, pxy, pyy] per track (belief_trace)
+    for t in range(n_t):
+        bts[0, t, 0] = bt0[0]
+        bts[0, t, 1] = bt0[1]
+        bts[0, t, 2] = bt0[2]
+    btr0 = bt0[0] + bt0[2]
+    s2 = 1.0 / sig2inv
     # the "still travelling" weights: r = -inf gives a = 1 everywhere (no arrival)
     rad = radius if arrival else -np.inf
     aw = np.ones(n_t)  # a of the children's shared position, per track
@@ -260,6 +276,16 @@ def search(  # pragma: no cover - compiled
                             zz = math.tanh(zz)
                         fac = sacc[k + 1, t] / w_obs if arrival else hfac
                         fish_o += weights[t] * fac * zz
+            if btrace and use_obs:
+                for t in range(n_t):
+                    pa, pb, pd = trace_update_kernel(
+                        bts[k, t, 0], bts[k, t, 1], bts[k, t, 2], derv[t, 0], derv[t, 1], bq, s2
+                    )
+                    bts[k + 1, t, 0] = pa
+                    bts[k + 1, t, 1] = pb
+                    bts[k + 1, t, 2] = pd
+                    if weights[t] > 0.0:
+                        fish_o += weights[t] * aw[t] * ((pa + pd) / (btr0 + 2.0 * bq * (k + 1)) - 1.0)
             for a in range(n_a):
                 if not feasible:
                     cs[k, a] = np.inf
@@ -267,7 +293,7 @@ def search(  # pragma: no cover - compiled
                     cso[k, a] = np.inf
                     continue
                 osum = fish_o
-                if use_obs and not fisher:
+                if use_obs and not fisher and not btrace:
                     for t in range(n_t):
                         if weights[t] <= 0.0:
                             continue
@@ -395,7 +421,7 @@ def search(  # pragma: no cover - compiled
                     for i in range(1, nrem + 1):
                         alo = min(max((dcur - i * ell - rad) / ell, 0.0), 1.0)
                         lb -= weights[t] * gw[k + i] * (1.0 - alo)
-            if use_obs and not fisher:
+            if use_obs and not fisher and not btrace:
                 # stage j > k + 1 lies within (j - k - 1) steps of the child's (shared) position:
                 # local_lb[R, cell] sums the bounds of the next R stages around that cell; near the goal
                 # each stage's bound b (the table's increments) enters as a I >= min(b, a_lo b)
@@ -421,6 +447,31 @@ def search(  # pragma: no cover - compiled
                             lloc += weights[t] * (pc if pc < 0.0 else alo * pc)
                             lrem += weights[t] * (ps if ps < 0.0 else alo * ps)
                 lb += w_obs * max(lloc, lrem if near else rem_info[k + 1])
+            elif use_obs and btrace:
+                # P_j >= L_j (Loewner order): L from the child's P with every remaining reading's
+                # information g g^T / sigma^2 <= g2max I; each term a r >= r as r <= 0
+                lbo = 0.0
+                for t in range(n_t):
+                    if weights[t] <= 0.0:
+                        continue
+                    la = bts[k + 1, t, 0]
+                    lo_ = bts[k + 1, t, 1]
+                    ld = bts[k + 1, t, 2]
+                    for i in range(1, nrem + 1):
+                        la += bq
+                        ld += bq
+                        det = la * ld - lo_ * lo_
+                        if det <= 0.0:
+                            rat = -1.0
+                        else:
+                            ia = ld / det + g2max
+                            io = -lo_ / det
+                            idd = la / det + g2max
+                            det2 = ia * idd - io * io
+                            la, lo_, ld = idd / det2, -io / det2, ia / det2
+                            rat = min((la + ld) / (btr0 + 2.0 * bq * (k + 1 + i)) - 1.0, 0.0)
+                        lbo += weights[t] * iw[k + i] * rat
+                lb += lbo
             elif use_obs:
                 # final information <= accumulated + r readings of at most g2max each (Loewner order)
                 lbo = 0.0

@@ -142,13 +142,14 @@ class DPPlanner(Planner):
         self._fast: dict[int, tuple[Any, ...]] = {}
         self._routes: dict[tuple[float, float], tuple[Any, ...]] = {}
         self._no_route: tuple[Any, ...] | None = None
+        self._cov: Belief | None = None  # the belief being planned from ("belief_trace")
 
     # ------------------------------------------------------------------ options
     @property
     def effective_search(self) -> str:
         """The search actually used: ``"full"`` or ``"pruned"``."""
         if self.search == "auto":
-            heavy = self.belief_mode == "expected" or self.problem.metric == "fisher"
+            heavy = self.belief_mode == "expected" or not self.problem.stage_additive
             limit = _AUTO_FULL_LEAVES_HEAVY if heavy else _AUTO_FULL_LEAVES
             return "full" if self.actions.size ** self.problem.horizon <= limit else "pruned"
         return self.search
@@ -309,12 +310,14 @@ class DPPlanner(Planner):
                 tuple(m.cell_lookup.arrays),
             )
         nz = prob.normalization
-        fisher = not prob.stage_additive
-        mid = -1 if fisher else metrics.metric_id(prob.metric)
-        use_local = pruned and prob.w_obs > 0 and not fisher
+        btrace = prob.metric == "belief_trace"
+        fisher = prob.metric == "fisher"
+        mid = -1 if not prob.stage_additive else metrics.metric_id(prob.metric)
+        use_local = pruned and prob.w_obs > 0 and prob.stage_additive
         rem = self._rem_info(starts) if use_local else self._zeros
         local = self._local_lb() if use_local else self._no_local
-        g2max = self._g2max(starts) if (pruned and prob.w_obs > 0 and fisher) else 0.0
+        g2max = self._g2max(starts) if (pruned and prob.w_obs > 0 and not prob.stage_additive) else 0.0
+        cov = numpy_cost.planning_cov(prob, self._cov)
         delta2, smooth = metrics.metric_constants(float(nz.eps))
         gw, iw = prob.stage_weights()
         gsuf = np.ascontiguousarray(np.concatenate([np.cumsum(gw[::-1])[::-1], [0.0]]))
@@ -333,6 +336,7 @@ class DPPlanner(Planner):
             hfac, float(g2max), bool(prob.arrival), float(prob.goal_radius),  # type: ignore[arg-type]
             *numpy_cost.viability_constants(prob),
             *self._route_args(prob, goal),
+            bool(btrace), np.array([cov[0, 0], cov[0, 1], cov[1, 1]]), numpy_cost.process_variance(prob),
         )
         idx, best, bg, bo, nodes, leaves = res
         return np.asarray(idx), float(best), float(bg), float(bo), int(nodes), int(leaves)
@@ -461,6 +465,7 @@ class DPPlanner(Planner):
             if pose.shape != (3,) or not (math.isfinite(pose[0]) and math.isfinite(pose[1]) and math.isfinite(pose[2])):
                 raise InvalidInputError(f"belief must be a Belief or a finite pose [x, y, theta], got {belief!r}")
             bel = as_belief(pose) if self.belief_mode == "expected" else None
+        self._cov = bel if prob.metric == "belief_trace" else None  # its covariance is "belief_trace"'s P_0
         starts, w = self._tracks(bel) if bel is not None else (pose[None, :], np.ones(1))
         mean = starts[0]
         info_active = prob.w_obs > 0
@@ -535,7 +540,9 @@ class DPPlanner(Planner):
         for t in range(starts.shape[0]):
             if w[t] <= 0:
                 continue
-            _, terms = prob.path_cost(prob.vehicle.rollout(starts[t], om)[None], goal, check_feasible=False)
+            _, terms = prob.path_cost(
+                prob.vehicle.rollout(starts[t], om)[None], goal, check_feasible=False, cov=self._cov
+            )
             tg += w[t] * float(terms["goal"][0])
             to += w[t] * float(terms["obs"][0])
         return tg, to

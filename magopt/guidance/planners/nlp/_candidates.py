@@ -24,11 +24,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from magopt.errors import InvalidInputError
+from magopt.estimation.belief import Belief, ParticleBelief, as_belief
+from magopt.guidance import numpy_cost
 from magopt.guidance.problem import GuidanceProblem
 
-__all__ = ["Candidate", "cheapest", "costed"]
+__all__ = ["Candidate", "cheapest", "costed", "planning_state"]
 
 
 @dataclass(frozen=True)
@@ -63,7 +66,7 @@ class Candidate:
 
 def costed(
     problem: GuidanceProblem, pose: NDArray[np.float64], omegas: NDArray[np.float64],
-    goal: NDArray[np.float64], sources: str | list[str],
+    goal: NDArray[np.float64], sources: str | list[str], cov: NDArray[np.float64] | None = None,
 ) -> list[Candidate]:
     """Roll out and score several yaw-rate sequences in one call.
 
@@ -79,6 +82,8 @@ def costed(
         Goal, metres.
     sources : str or list of str
         The candidates' source, one for all or one per row.
+    cov : ndarray, shape (2, 2), optional
+        The planning covariance of ``"belief_trace"``, m^2 (:meth:`GuidanceProblem.path_cost`).
 
     Returns
     -------
@@ -87,7 +92,7 @@ def costed(
     """
     om = np.asarray(omegas, dtype=float)
     states = problem.vehicle.rollout(pose, om)
-    cost, terms = problem.path_cost(states, goal)
+    cost, terms = problem.path_cost(states, goal, cov=cov)
     names = [sources] * om.shape[0] if isinstance(sources, str) else sources
     return [Candidate(om[k], states[k], float(cost[k]), {n: float(v[k]) for n, v in terms.items()}, names[k])
             for k in range(om.shape[0])]
@@ -108,3 +113,43 @@ def cheapest(candidates: list[Candidate]) -> Candidate:
     """
     costs = np.array([c.cost for c in candidates])
     return candidates[int(np.argmin(costs)) if np.any(np.isfinite(costs)) else 0]
+
+
+def planning_state(
+    problem: GuidanceProblem, belief: Belief | ArrayLike
+) -> tuple[NDArray[np.float64], Belief | None, NDArray[np.float64] | None]:
+    """Return the planning pose, and for ``"belief_trace"`` the belief and its covariance ``P_0``.
+
+    Parameters
+    ----------
+    problem : GuidanceProblem
+        The problem planned.
+    belief : Belief or array_like, shape (3,)
+        A belief (its mean is the pose) or a pose ``[x, y, theta]`` (m, m, rad).
+
+    Returns
+    -------
+    pose : ndarray, shape (3,)
+        Finite.
+    belief : Belief or None
+        The belief, with ``metric="belief_trace"`` (else ``None``).
+    cov : ndarray, shape (2, 2) or None
+        Its position covariance, m^2 (:func:`~magopt.guidance.numpy_cost.planning_cov`), or ``None``.
+
+    Raises
+    ------
+    InvalidInputError
+        If the pose is not three finite numbers.
+    """
+    # (isinstance on the runtime-checkable Belief protocol is slow: common types first)
+    if isinstance(belief, (np.ndarray, list, tuple)):
+        pose = np.asarray(belief, dtype=float).reshape(-1)
+        bel = None
+    else:
+        bel = belief if isinstance(belief, ParticleBelief) else as_belief(belief)  # type: ignore[arg-type]
+        pose = np.asarray(bel.mean, dtype=float).reshape(-1)
+    if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+        raise InvalidInputError(f"belief must be a Belief or a finite pose [x, y, theta], got {belief!r}")
+    if problem.metric != "belief_trace" or bel is None:
+        return pose, None, None
+    return pose, bel, numpy_cost.planning_cov(problem, bel)

@@ -14,8 +14,8 @@ import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-from magopt.guidance import route
-from magopt.guidance.metrics import MIN_EIG_SMOOTH, casadi_metric, metric_id, trace_inverse
+from magopt.guidance import numpy_cost, route
+from magopt.guidance.metrics import MIN_EIG_SMOOTH, casadi_metric, metric_id, trace_inverse, trace_update
 from magopt.guidance.planners.nlp.local_field import LocalField
 from magopt.guidance.problem import GuidanceProblem
 
@@ -56,13 +56,15 @@ def _square_metric(obs: Any, name: str, eps: float) -> Any:
 
 
 def sx_cost(
-    problem: GuidanceProblem, fields: Sequence[LocalField], S: Any, goal: Any, Ps: Sequence[Any], origin: Any
+    problem: GuidanceProblem, fields: Sequence[LocalField], S: Any, goal: Any, Ps: Sequence[Any], origin: Any,
+    cov: Any,
 ) -> Any:
     """Horizon cost on NLP coordinates (SX), the formulas of :meth:`GuidanceProblem.path_cost`.
 
     ``fields[j - 1]`` with parameters ``Ps[j - 1]`` is the map around stage ``j``; ``origin``
     (metres) is where the NLP coordinates start, for the route term (``goal_term="route"``: the
-    field of the problem's goal).
+    field of the problem's goal); ``cov`` ``[pxx, pxy, pyy]`` (m^2) the planning covariance of
+    ``"belief_trace"``.
     """
     import casadi as ca
 
@@ -92,6 +94,8 @@ def sx_cost(
             else:
                 val = casadi_metric(ca.mtimes(obs.T, obs), problem.metric, nz.eps)
             fn = ca.Function("metric", [xi, th, P], [val])
+        elif problem.metric == "belief_trace":
+            fn = ca.Function("grad", [xi, P], [grad])
         else:
             fn = ca.Function("info", [xi, P], [ca.mtimes(grad, grad.T) / float(problem.sigma) ** 2])
         funcs[f.shape] = fn
@@ -123,6 +127,15 @@ def sx_cost(
                 val = stage_function(fields[j - 1])(S[0:2, j], S[2, j], Ps[j - 1])
                 term = problem.casadi_squash((val - nz.info_center) / nz.info_scale)
                 cost = cost + float(iw[j - 1]) * travel[j] * term
+        elif problem.metric == "belief_trace":
+            q = numpy_cost.process_variance(problem)
+            s2 = float(problem.sigma) ** 2
+            P0 = (cov[0], cov[1], cov[2])
+            for j in range(1, n1):
+                gr = stage_function(fields[j - 1])(S[0:2, j], Ps[j - 1])
+                P0 = trace_update(*P0, gr[0], gr[1], q, s2)
+                ratio = (P0[0] + P0[2]) / (cov[0] + cov[2] + 2.0 * q * j) - 1.0
+                cost = cost + float(iw[j - 1]) * travel[j] * ratio
         else:
             F = ca.SX.eye(2) / nz.prior_std**2
             for j in range(1, n1):

@@ -42,6 +42,9 @@ if TYPE_CHECKING:
 
 __all__ = ["Context", "Solve", "Transcription", "sx_cost"]  # sx_cost: re-exported from _objective
 
+#: Entries of the NLP parameter vector before the map windows (origin, heading, goal, previous turn, P_0).
+_HEAD = 9
+
 
 
 @dataclass(frozen=True)
@@ -94,6 +97,7 @@ class Transcription:
         import casadi as ca
 
         self.problem = problem
+        self._prior = numpy_cost.planning_cov(problem)
         self.backend = backend
         self.phi_max = phi_max
         self.dphi_max = dphi_max
@@ -107,7 +111,8 @@ class Transcription:
         sym: Any = ca.SX if backend == "sx" else ca.MX
         phi = sym.sym("phi", H)
         Xi = sym.sym("X", 3, H)
-        head = sym.sym("p", 6)  # origin x, origin y (m), theta0 (rad), goal (NLP coords), previous turn (rad)
+        # origin x, origin y (m), theta0 (rad), goal (NLP coords), previous turn (rad), P_0 [pxx, pxy, pyy] (m^2)
+        head = sym.sym("p", _HEAD)
         # stage j's window: `window` cells per axis around its start point, its box a bound on the stage's
         # position (trust-region windows), or every position j steps can reach (window None). A bound
         # violation of 1e-8 past a window's edge changes the C^2 spline's value by (1e-8)^3 times its
@@ -129,7 +134,7 @@ class Transcription:
         self._trust_rows = np.flatnonzero(self._trust)
         self._reach_rows = np.flatnonzero(~self._trust) if self.fields else np.zeros(0, dtype=np.int64)
         sizes = np.array([f.n_params for f in self.fields], dtype=np.int64)
-        self._offsets = 6 + np.concatenate([[0], np.cumsum(sizes)[:-1]]) if sizes.size else sizes
+        self._offsets = _HEAD + np.concatenate([[0], np.cumsum(sizes)[:-1]]) if sizes.size else sizes
         Ps = [sym.sym(f"field{j + 1}", f.n_params) for j, f in enumerate(self.fields)]
         params = ca.vertcat(head, *Ps)
         x0 = ca.vertcat(0, 0, head[2])
@@ -144,10 +149,10 @@ class Transcription:
         S = ca.horzcat(*cols)
         goal = head[3:5]
         if backend == "sx":
-            cost = sx_cost(problem, self.fields, S, goal, Ps, head[0:2])
+            cost = sx_cost(problem, self.fields, S, goal, Ps, head[0:2], head[6:9])
         else:
             S_abs = ca.vertcat(head[0] + ell * S[0, :], head[1] + ell * S[1, :], S[2, :])
-            cost, _ = problem.casadi_path_cost(S_abs, head[0:2] + ell * goal)
+            cost, _ = problem.casadi_path_cost(S_abs, head[0:2] + ell * goal, head[6:9])
         g = [ca.vertcat(*dyn)]
         if dphi_max is not None:
             g.append(phi[0] - head[5])
@@ -240,7 +245,7 @@ class Transcription:
 
     def context(
         self, pose: NDArray[np.float64], goal: NDArray[np.float64], phi_prev: float | None,
-        w0: NDArray[np.float64] | None = None,
+        w0: NDArray[np.float64] | None = None, cov: NDArray[np.float64] | None = None,
     ) -> Context:
         """Parameters and bounds of the NLP for one solve.
 
@@ -256,6 +261,8 @@ class Transcription:
             The solve's primal start (:meth:`guess`): with trust-region
             windows, stage ``j``'s window is centred on its position there
             (default: the straight run from ``pose``).
+        cov : ndarray, shape (2, 2), optional
+            The planning covariance of ``"belief_trace"``, m^2 (default ``prior_std^2 I``).
 
         Returns
         -------
@@ -265,8 +272,9 @@ class Transcription:
         H = self.H
         ell = self.ell
         o = pose[:2]
+        c = numpy_cost.planning_cov(self.problem, cov) if cov is not None else self._prior
         head = np.array([o[0], o[1], pose[2], (goal[0] - o[0]) / ell, (goal[1] - o[1]) / ell,
-                         0.0 if phi_prev is None else phi_prev])
+                         0.0 if phi_prev is None else phi_prev, c[0, 0], c[0, 1], c[1, 1]])
         lo, hi = self._inner(o)
         lbx = self._lbx.copy()
         ubx = self._ubx.copy()

@@ -24,9 +24,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from magopt import _validate as v
 from magopt.errors import InvalidInputError
-from magopt.estimation.belief import Belief, ParticleBelief, as_belief
+from magopt.estimation.belief import Belief
 from magopt.guidance.planners.base import Plan, Planner, PlanStatus
-from magopt.guidance.planners.nlp._candidates import Candidate, cheapest, costed
+from magopt.guidance.planners.nlp._candidates import Candidate, cheapest, costed, planning_state
 from magopt.guidance.planners.nlp._goals import other_goal, planner_for_goal
 from magopt.guidance.planners.nlp._transcription import Context, Solve, Transcription
 from magopt.guidance.planners.nlp._viability import continued
@@ -212,6 +212,8 @@ class NLPPlanner(Planner):
         self._warm: Solve | None = None
         self._last: NDArray[np.float64] | None = None
         self._failures = 0
+        self._belief: Belief | None = None  # "belief_trace": the belief being planned from, and its P_0
+        self._cov: NDArray[np.float64] | None = None
 
     def _actions(self, name: str, actions: Sequence[float] | None) -> tuple[float, ...]:
         if actions is None:
@@ -245,7 +247,7 @@ class NLPPlanner(Planner):
         return dict(self._tr.nlp)
 
     def nlp_arguments(
-        self, pose: ArrayLike, omega: ArrayLike, goal: ArrayLike | None = None
+        self, pose: ArrayLike, omega: ArrayLike, goal: ArrayLike | None = None, cov: ArrayLike | None = None
     ) -> dict[str, NDArray[np.float64]]:
         """Numeric solver arguments (``x0``, ``p``, bounds) of the NLP from ``pose`` with guess ``omega``.
 
@@ -257,6 +259,8 @@ class NLPPlanner(Planner):
             Yaw rates of the initial guess, rad/s.
         goal : array_like, shape (2,), optional
             Goal, metres; default the problem's.
+        cov : array_like, shape (2, 2), optional
+            ``"belief_trace"``'s planning covariance, m^2 (default ``prior_std^2 I``).
 
         Returns
         -------
@@ -270,14 +274,14 @@ class NLPPlanner(Planner):
         g = self.problem.goal_for(goal)
         phi = np.asarray(omega, dtype=float).reshape(self._tr.H) * self.problem.vehicle.dt
         w0 = self._tr.guess(x, phi)
-        ctx = self._tr.context(x, g, None, w0)
+        ctx = self._tr.context(x, g, None, w0, None if cov is None else np.asarray(cov, dtype=float))
         return {"x0": w0, "p": ctx.p, "lbx": ctx.lbx, "ubx": ctx.ubx, "lbg": ctx.lbg, "ubg": ctx.ubg}
 
     # ------------------------------------------------------------------ helpers
     def _candidate(
         self, pose: NDArray[np.float64], omega: NDArray[np.float64], goal: NDArray[np.float64], source: str
     ) -> Candidate:
-        return costed(self.problem, pose, omega[None], goal, source)[0]
+        return costed(self.problem, pose, omega[None], goal, source, self._cov)[0]
 
     def _pursuit(self, pose: NDArray[np.float64], n: int, goal: NDArray[np.float64]) -> NDArray[np.float64]:
         """Yaw rates of ``n`` steps of saturated goal pursuit (a guess: the box less the margin, masks ignored)."""
@@ -296,7 +300,7 @@ class NLPPlanner(Planner):
     def _dp_plan(self, pose: NDArray[np.float64], goal: NDArray[np.float64]) -> tuple[NDArray[np.float64], Plan]:
         """DP yaw rates over ``dp_horizon`` padded with goal pursuit to the horizon, and the DP plan."""
         dp = self._dp_planner()
-        plan = dp.plan(pose, goal=goal)
+        plan = dp.plan(pose if self._belief is None else self._belief, goal=goal)
         H = int(self.problem.horizon)
         om = plan.omega
         if om.size < H:
@@ -423,7 +427,7 @@ class NLPPlanner(Planner):
         om = np.stack([self._pursuit(pose, tr.H, goal)]
                       + [np.full(tr.H, math.radians(a)) for a in self.multistart_actions_deg])
         if self._warm is None:
-            guess = cheapest(costed(self.problem, pose, om, goal, "guess"))
+            guess = cheapest(costed(self.problem, pose, om, goal, "guess", self._cov))
             return [(guess.omega * dt, None, None)], guess, None, None
         phi, lam_x, lam_g = tr.shift(self._warm)
         phi = continued(self.problem, pose, phi[:-1] / dt, float(phi[-1]) / dt, goal, tr.phi_max / dt) * dt
@@ -434,7 +438,8 @@ class NLPPlanner(Planner):
     ) -> tuple[Candidate | None, Candidate]:
         """Score a warm solve's solution (if it succeeded) and the guesses guarding it in one cost call."""
         om = guesses if not s.success else np.concatenate([s.phi[None] / self.problem.vehicle.dt, guesses])
-        cands = costed(self.problem, pose, om, goal, ["nlp"] * int(s.success) + ["guess"] * guesses.shape[0])
+        sources = ["nlp"] * int(s.success) + ["guess"] * guesses.shape[0]
+        cands = costed(self.problem, pose, om, goal, sources, self._cov)
         return (cands[0] if s.success else None), cheapest(cands[int(s.success):])
 
     def _fallback(
@@ -482,19 +487,11 @@ class NLPPlanner(Planner):
         g = prob.goal_for(goal)
         if other_goal(self, g):  # the route's field is part of the NLP: another goal plans with an NLP of its own
             return planner_for_goal(self, g).plan(belief)
-        # (isinstance on the runtime-checkable Belief protocol is slow: common types first)
-        if isinstance(belief, (np.ndarray, list, tuple)):
-            pose = np.asarray(belief, dtype=float).reshape(-1)
-        elif isinstance(belief, ParticleBelief):
-            pose = np.asarray(belief.mean, dtype=float).reshape(-1)
-        else:
-            pose = np.asarray(as_belief(belief).mean, dtype=float).reshape(-1)
-        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
-            raise InvalidInputError(f"belief must be a Belief or a finite pose [x, y, theta], got {belief!r}")
+        pose, self._belief, self._cov = planning_state(prob, belief)
         tr = self._tr
         phi_prev = None if self._last is None else float(self._last[0] * veh.dt)
         # per start when windowed (windows around it) or with terminal viability (the side it favours)
-        ctx = None if (tr.windowed or prob.turn_rate is not None) else tr.context(pose, g, phi_prev)
+        ctx = None if (tr.windowed or prob.turn_rate is not None) else tr.context(pose, g, phi_prev, None, self._cov)
 
         starts, seed, dp_plan, guesses = self._starts(pose, g)
         backup: Candidate | None = None  # with a warm start: the best guess, known after the first solve
@@ -512,7 +509,7 @@ class NLPPlanner(Planner):
         while pending:
             phi0, lam_x0, lam_g0 = pending.pop(0)
             w0 = tr.guess(pose, phi0)
-            c0 = ctx if ctx is not None else tr.context(pose, g, phi_prev, w0)  # windows around this start
+            c0 = ctx if ctx is not None else tr.context(pose, g, phi_prev, w0, self._cov)  # windows around this start
             s, pinned, n_it, wall, rounds, still = self._solve(c0, pose, w0, lam_x0, lam_g0)
             n_solves += 1
             n_rounds += rounds
