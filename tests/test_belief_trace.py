@@ -222,3 +222,16 @@ def test_closed_loop_with_belief_trace_arrives() -> None:
     for planner in ("dp", "nlp"):
         run = sc.run(sc.planner(planner), rng=0)
         assert run.reached, planner
+
+
+@pytest.mark.parametrize(
+    "make",
+    [lambda p: mo.DPPlanner(p.with_(metric="belief_trace")),
+     lambda p: mo.NLPPlanner(p.with_(metric="belief_trace"), init="dp")],
+    ids=["dp", "nlp"],
+)
+def test_planners_pass_the_contract_with_belief_trace(make: object) -> None:
+    from magopt.testing import check_planner
+
+    report = check_planner(make)  # type: ignore[arg-type]
+    assert report.ok, report.failures

@@ -11,7 +11,8 @@ over 20 paired seeds (the same seed drives truth, sensor and filter noise in bot
 
 Missions are each map's standard :class:`~magopt.sim.scenario.Scenario` (map-scaled defaults,
 1000 particles), with ``goal_term="route"`` (the default) and ``"cost_to_go"`` (the earlier
-default). These are hours of CPU in all (the field map runs ~900 steps a closed loop).
+default), and with the route and ``metric="belief_trace"`` (the predicted covariance along the
+plan). These are hours of CPU in all (the field map runs ~900 steps a closed loop).
 """
 
 from __future__ import annotations
@@ -33,24 +34,24 @@ W_OBS = 1.5
 HORIZONS = {"dp": (3, 5, 8), "nlp": (5, 10, 20, 30)}
 
 
-def _scenario(name: str, horizon: int, w_obs: float, goal_term: str) -> mo.Scenario:
+def _scenario(name: str, horizon: int, w_obs: float, goal_term: str, metric: str) -> mo.Scenario:
+    kw = {"horizon": horizon, "w_obs": w_obs, "goal_term": goal_term, "metric": metric}
     if name == "rough":
         from _rough import rough_map, rough_mission
 
         start, goal = rough_mission()
-        return mo.Scenario.from_map(rough_map(), start=start, goal=goal, horizon=horizon, w_obs=w_obs,
-                                    goal_term=goal_term)
-    return mo.Scenario.from_map(name, horizon=horizon, w_obs=w_obs, goal_term=goal_term)
+        return mo.Scenario.from_map(rough_map(), start=start, goal=goal, **kw)
+    return mo.Scenario.from_map(name, **kw)
 
 
-def _one(task: tuple[str, str, int, float, int, str]) -> Run:
-    name, planner, horizon, w_obs, seed, goal_term = task
-    sc = _scenario(name, horizon, w_obs, goal_term)
+def _one(task: tuple[str, str, int, float, int, str, str]) -> Run:
+    name, planner, horizon, w_obs, seed, goal_term, metric = task
+    sc = _scenario(name, horizon, w_obs, goal_term, metric)
     options = {"init": "dp"} if planner == "nlp" else {}
     return sc.run(sc.planner(planner, **options), rng=seed)
 
 
-def _runs(tasks: list[tuple[str, str, int, float, int, str]]) -> list[Run]:
+def _runs(tasks: list[tuple[str, str, int, float, int, str, str]]) -> list[Run]:
     workers = min(2, os.cpu_count() or 1)
     with ProcessPoolExecutor(workers) as ex:
         return list(ex.map(_one, tasks))
@@ -59,21 +60,26 @@ def _runs(tasks: list[tuple[str, str, int, float, int, str]]) -> list[Run]:
 # measured on 2026-12-15 (README, "Horizons with goal_term='route'"): with the route the NLP's benefit
 # falls by one to seven points from H = 5, significantly on these two maps (strict: a fix must say so).
 # DP at H = 10 shows the same fall on the real window (README, "The shrink belongs to the horizon"):
-# the cost's long horizons, not the NLP, lose the benefit
+# the cost's long horizons, not the NLP, lose the benefit. With metric="belief_trace" (README, "An
+# accumulated information term") it holds on these four maps; it still falls on the real window
 _SHRINKS = pytest.mark.xfail(strict=True, reason="route: the NLP's benefit at H >= 10 is a few points below H = 5's")
-_KNOWN = {("route", "nlp", "gaussian"), ("route", "nlp", "field")}
+_KNOWN = {("route", "neg_logdet", "nlp", "gaussian"), ("route", "neg_logdet", "nlp", "field")}
+COSTS = (("cost_to_go", "neg_logdet"), ("route", "neg_logdet"), ("route", "belief_trace"))
 CASES = [
-    pytest.param(name, planner, goal_term, marks=_SHRINKS if (goal_term, planner, name) in _KNOWN else ())
-    for goal_term in ("cost_to_go", "route")
+    pytest.param(name, planner, goal_term, metric,
+                 marks=_SHRINKS if (goal_term, metric, planner, name) in _KNOWN else ())
+    for goal_term, metric in COSTS
     for planner in ("dp", "nlp")
     for name in ("gaussian", "lab", "field", "rough")
 ]
 
 
-@pytest.mark.parametrize(("name", "planner", "goal_term"), CASES)
-def test_long_horizons_arrive_and_keep_the_information_benefit(name: str, planner: str, goal_term: str) -> None:
+@pytest.mark.parametrize(("name", "planner", "goal_term", "metric"), CASES)
+def test_long_horizons_arrive_and_keep_the_information_benefit(
+    name: str, planner: str, goal_term: str, metric: str
+) -> None:
     horizons = HORIZONS[planner]
-    tasks = [(name, planner, h, w, s, goal_term) for h in horizons for w in (0.0, W_OBS) for s in SEEDS]
+    tasks = [(name, planner, h, w, s, goal_term, metric) for h in horizons for w in (0.0, W_OBS) for s in SEEDS]
     runs = _runs(tasks)
     n = len(SEEDS)
     benefit = {}
@@ -90,6 +96,6 @@ def test_long_horizons_arrive_and_keep_the_information_benefit(name: str, planne
     for h in horizons[1:]:
         p = float(stats.ttest_rel(benefit[h], first, alternative="less").pvalue)
         assert p >= 0.05, (
-            f"{name} {planner} {goal_term}: the benefit shrinks from {first.mean():+.1%} (H={horizons[0]}) "
+            f"{name} {planner} {goal_term} {metric}: the benefit shrinks from {first.mean():+.1%} (H={horizons[0]}) "
             f"to {benefit[h].mean():+.1%} (H={h}), one-sided p = {p:.3g}"
         )
