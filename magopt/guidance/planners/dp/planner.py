@@ -38,6 +38,8 @@ BELIEF_MODES: tuple[str, ...] = ("mean", "expected")
 #: as fast at 5^4 leaves (0.8-1.1x) and faster beyond (0.1-0.8x at 5^5); with ``"fisher"`` or
 #: ``belief_mode="expected"`` its bound costs more than it saves up to 5^5 (1.1-1.4x) and pays from 5^6.
 _AUTO_FULL_LEAVES = 5**4
+#: The kernel's ``P_0`` argument when the metric is not ``"belief_trace"`` (unused there).
+_NO_P0 = np.zeros(3)
 _AUTO_FULL_LEAVES_HEAVY = 5**6
 # --- issue 13: work budget
 #: Default work budget of a plan: sequences (leaves x tracks) a search may have to evaluate in the worst case.
@@ -142,7 +144,7 @@ class DPPlanner(Planner):
         self._fast: dict[int, tuple[Any, ...]] = {}
         self._routes: dict[tuple[float, float], tuple[Any, ...]] = {}
         self._no_route: tuple[Any, ...] | None = None
-        self._cov: Belief | None = None  # the belief being planned from ("belief_trace")
+        self._belief: Belief | None = None  # the belief being planned from ("belief_trace": its covariance is P_0)
 
     # ------------------------------------------------------------------ options
     @property
@@ -317,7 +319,11 @@ class DPPlanner(Planner):
         rem = self._rem_info(starts) if use_local else self._zeros
         local = self._local_lb() if use_local else self._no_local
         g2max = self._g2max(starts) if (pruned and prob.w_obs > 0 and not prob.stage_additive) else 0.0
-        cov = numpy_cost.planning_cov(prob, self._cov)
+        if btrace:
+            c = numpy_cost.planning_cov(prob, self._belief)
+            bt0, bq = np.array([c[0, 0], c[0, 1], c[1, 1]]), numpy_cost.process_variance(prob)
+        else:
+            bt0, bq = _NO_P0, 0.0
         delta2, smooth = metrics.metric_constants(float(nz.eps))
         gw, iw = prob.stage_weights()
         gsuf = np.ascontiguousarray(np.concatenate([np.cumsum(gw[::-1])[::-1], [0.0]]))
@@ -336,7 +342,7 @@ class DPPlanner(Planner):
             hfac, float(g2max), bool(prob.arrival), float(prob.goal_radius),  # type: ignore[arg-type]
             *numpy_cost.viability_constants(prob),
             *self._route_args(prob, goal),
-            bool(btrace), np.array([cov[0, 0], cov[0, 1], cov[1, 1]]), numpy_cost.process_variance(prob),
+            bool(btrace), bt0, bq,
         )
         idx, best, bg, bo, nodes, leaves = res
         return np.asarray(idx), float(best), float(bg), float(bo), int(nodes), int(leaves)
@@ -465,7 +471,7 @@ class DPPlanner(Planner):
             if pose.shape != (3,) or not (math.isfinite(pose[0]) and math.isfinite(pose[1]) and math.isfinite(pose[2])):
                 raise InvalidInputError(f"belief must be a Belief or a finite pose [x, y, theta], got {belief!r}")
             bel = as_belief(pose) if self.belief_mode == "expected" else None
-        self._cov = bel if prob.metric == "belief_trace" else None  # its covariance is "belief_trace"'s P_0
+        self._belief = bel if prob.metric == "belief_trace" else None
         starts, w = self._tracks(bel) if bel is not None else (pose[None, :], np.ones(1))
         mean = starts[0]
         info_active = prob.w_obs > 0
@@ -541,7 +547,7 @@ class DPPlanner(Planner):
             if w[t] <= 0:
                 continue
             _, terms = prob.path_cost(
-                prob.vehicle.rollout(starts[t], om)[None], goal, check_feasible=False, cov=self._cov
+                prob.vehicle.rollout(starts[t], om)[None], goal, check_feasible=False, cov=self._belief
             )
             tg += w[t] * float(terms["goal"][0])
             to += w[t] * float(terms["obs"][0])
