@@ -197,7 +197,7 @@ def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None, cov: Any 
             if btrace:
                 gx, gy = gradient(states[0:2, j])
                 trace_state = metrics.trace_update(*trace_state, gx, gy, q, s2)
-                r = (trace_state[0] + trace_state[2]) / (t0 + 2.0 * q * j) - 1.0
+                r = metrics.trace_ratio(trace_state[0], trace_state[2], t0, q, j)
                 obs_t = obs_t + float(iw[j - 1]) * (1.0 if a is None else a) * r
             else:
                 F = F + problem.casadi_information()(states[0:2, j])

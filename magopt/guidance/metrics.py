@@ -67,6 +67,8 @@ __all__ = [
     "regularization",
     "trace_inverse",
     "trace_inverse_kernel",
+    "trace_ratio",
+    "trace_ratio_kernel",
     "trace_update",
     "trace_update_kernel",
 ]
@@ -405,6 +407,37 @@ def trace_update(a: Any, b: Any, d: Any, gx: Any, gy: Any, q: float, s2: float) 
 trace_update_kernel = numba.njit(cache=True, nogil=True, inline="always")(trace_update)
 
 
+def trace_ratio(a: Any, d: Any, t0: Any, q: float, j: int) -> Any:
+    """Stage ``j``'s ``"belief_trace"`` term ``(a + d) / (t0 + 2 j q) - 1`` (plain arithmetic, every face).
+
+    Parameters
+    ----------
+    a, d : float, ndarray or casadi expression
+        Diagonal of ``P_j``, m^2.
+    t0 : float or casadi expression
+        ``trace(P_0)``, m^2.
+    q : float
+        Position process-noise variance per step and axis, m^2.
+    j : int
+        Stage, ``1 .. H``.
+
+    Returns
+    -------
+    float, ndarray or casadi expression
+        In ``[-1, 0]``.
+
+    Examples
+    --------
+    >>> trace_ratio(0.5, 1.0, 2.0, 0.0, 1)
+    -0.25
+    """
+    return (a + d) / (t0 + 2.0 * q * j) - 1.0
+
+
+#: :func:`trace_ratio` compiled by numba (inlined into compiled callers).
+trace_ratio_kernel = numba.njit(cache=True, nogil=True, inline="always")(trace_ratio)
+
+
 def belief_trace_ratios(grad: ArrayLike, cov: ArrayLike, q: float, s2: float) -> NDArray[np.float64]:
     """Stage terms of ``"belief_trace"``: ``trace(P_j) / trace(P_0 + j q I) - 1`` along paths.
 
@@ -445,5 +478,5 @@ def belief_trace_ratios(grad: ArrayLike, cov: ArrayLike, q: float, s2: float) ->
     t0 = float(c[0, 0] + c[1, 1])
     for j in range(g.shape[1]):
         a, b, d = trace_update(a, b, d, g[:, j, 0], g[:, j, 1], float(q), float(s2))
-        out[:, j] = (a + d) / (t0 + 2.0 * float(q) * (j + 1)) - 1.0
+        out[:, j] = trace_ratio(a, d, t0, float(q), j + 1)
     return out

@@ -30,7 +30,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from magopt.guidance.metrics import metric_kernel, trace_inverse_kernel, trace_update_kernel
+from magopt.guidance.metrics import metric_kernel, trace_inverse_kernel, trace_ratio_kernel, trace_update_kernel
 from magopt.guidance.planners.steering import unicycle_step
 from magopt.maps._bicubic import eval_point, in_valid_cell, locate, value_point
 
@@ -285,7 +285,7 @@ def search(  # pragma: no cover - compiled
                     bts[k + 1, t, 1] = pb
                     bts[k + 1, t, 2] = pd
                     if weights[t] > 0.0:
-                        fish_o += weights[t] * aw[t] * ((pa + pd) / (btr0 + 2.0 * bq * (k + 1)) - 1.0)
+                        fish_o += weights[t] * aw[t] * trace_ratio_kernel(pa, pd, btr0, bq, k + 1)
             for a in range(n_a):
                 if not feasible:
                     cs[k, a] = np.inf
@@ -469,7 +469,7 @@ def search(  # pragma: no cover - compiled
                             idd = la / det + g2max
                             det2 = ia * idd - io * io
                             la, lo_, ld = idd / det2, -io / det2, ia / det2
-                            rat = min((la + ld) / (btr0 + 2.0 * bq * (k + 1 + i)) - 1.0, 0.0)
+                            rat = min(trace_ratio_kernel(la, ld, btr0, bq, k + 1 + i), 0.0)
                         lbo += weights[t] * iw[k + i] * rat
                 lb += lbo
             elif use_obs:
