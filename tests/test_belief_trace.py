@@ -100,6 +100,30 @@ def test_terms_lie_in_minus_one_zero_and_have_diminishing_returns() -> None:
     )[0, 0]
 
 
+def test_stage_term_is_the_pose_level_plus_the_covariance_share() -> None:
+    # I_j = tanh((B(g_j) - pose median) / pose IQR) + trace(P_j) / trace(P_0 + j Q) - 1, B the
+    # single-reading bound: the first part is the route's price of the step (information_level)
+    from magopt.guidance.normalization import clamped_derivatives
+
+    prob = _problem("rough", horizon=6)
+    nz = prob.normalization
+    bel = _beliefs(prob, 1, 4)[0]
+    om = np.random.default_rng(5).uniform(-0.4, 0.4, (12, prob.horizon))
+    st = prob.vehicle.rollout(bel.mean, om)
+    _, terms = prob.path_cost(st, cov=bel.cov, check_feasible=False)
+    gr, _ = clamped_derivatives(prob.map, st[:, 1:, :2].reshape(-1, 2))
+    s2 = float(prob.sigma) ** 2
+    ratios = metrics.belief_trace_ratios(gr.reshape(12, 6, 2), bel.cov[:2, :2], numpy_cost.process_variance(prob), s2)
+    bound = metrics.single_reading_bound(gr[:, 0], gr[:, 1], 1.0 / nz.prior_std**2, 1.0 / s2)
+    level = np.tanh((bound - nz.pose_median) / nz.pose_iqr).reshape(12, 6)
+    route_price = np.tanh(prob.information_level(st[:, 1:].reshape(-1, 3))).reshape(12, 6)
+    np.testing.assert_allclose(level, route_price, rtol=1e-12)
+    _, iw = prob.stage_weights(6)
+    expect = (numpy_cost.travelling(prob, st) * (ratios + level)) @ iw
+    np.testing.assert_allclose(terms["obs"], expect, rtol=1e-12)
+    assert np.ptp(level) > 0.1  # the rough map's poses differ: the level is not a constant offset
+
+
 def test_planning_cov_checks_its_input() -> None:
     prob = _problem("lab")
     prior = float(prob.normalization.prior_std) ** 2 * np.eye(2)

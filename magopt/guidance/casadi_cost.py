@@ -198,6 +198,8 @@ def path_cost(problem: GuidanceProblem, states: Any, goal: Any = None, cov: Any 
                 gx, gy = gradient(states[0:2, j])
                 trace_state = metrics.trace_update(*trace_state, gx, gy, q, s2)
                 r = metrics.trace_ratio(trace_state[0], trace_state[2], t0, q, j)
+                one = metrics.single_reading_bound(gx, gy, 1.0 / nz.prior_std**2, 1.0 / s2)
+                r = r + norm.casadi_squash((one - nz.pose_median) / nz.pose_iqr, problem.squashed)
                 obs_t = obs_t + float(iw[j - 1]) * (1.0 if a is None else a) * r
             else:
                 F = F + problem.casadi_information()(states[0:2, j])

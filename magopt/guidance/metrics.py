@@ -14,7 +14,9 @@ All metrics are *costs* (smaller is better). With ``O_G = [[a, b], [b, d]]``,
   Cramér-Rao bound ``trace(F^-1)``, m^2.
 * ``"belief_trace"`` — the predicted position covariance along a path, from
   the planning belief's covariance (:func:`trace_update`, :func:`belief_trace_ratios`):
-  each stage's share ``trace(P_j) / trace(P_0 + j Q) - 1`` in ``[-1, 0]``.
+  each stage's share ``trace(P_j) / trace(P_0 + j Q) - 1`` in ``[-1, 0]``, added to
+  the standardised per-pose level of :func:`single_reading_bound` (the route's price
+  of the step, :mod:`magopt.guidance.numpy_cost`).
 
 The formula is written once (:func:`_grammian_metric`, with the free names
 ``log`` and ``sqrt``) and bound to numpy's functions (:func:`metric_value`),
@@ -65,6 +67,8 @@ __all__ = [
     "metric_order_kernel",
     "metric_value",
     "regularization",
+    "single_reading_bound",
+    "single_reading_bound_kernel",
     "trace_inverse",
     "trace_inverse_kernel",
     "trace_ratio",
@@ -436,6 +440,44 @@ def trace_ratio(a: Any, d: Any, t0: Any, q: float, j: int) -> Any:
 
 #: :func:`trace_ratio` compiled by numba (inlined into compiled callers).
 trace_ratio_kernel = numba.njit(cache=True, nogil=True, inline="always")(trace_ratio)
+
+
+def single_reading_bound(gx: Any, gy: Any, pinv: float, sig2inv: float) -> Any:
+    """Cramér-Rao bound ``trace((I / prior_std^2 + g g^T / sigma^2)^-1)`` after one reading, m^2 (every face).
+
+    The per-pose metric of the path metrics (:meth:`GuidanceProblem.metric_values`
+    for ``"fisher"`` and ``"belief_trace"``): standardised over the map it is the
+    :meth:`~GuidanceProblem.information_level` that the route prices a step at
+    and that ``"belief_trace"`` adds to each stage's covariance term. Plain
+    arithmetic, so numpy, CasADi and compiled callers
+    (:data:`single_reading_bound_kernel`) share it.
+
+    Parameters
+    ----------
+    gx, gy : float, ndarray or casadi expression
+        The map's gradient, nT/m.
+    pinv : float
+        ``1 / prior_std^2``, 1/m^2.
+    sig2inv : float
+        ``1 / sigma^2``, 1/nT^2.
+
+    Returns
+    -------
+    float, ndarray or casadi expression
+        The bound, m^2.
+
+    Examples
+    --------
+    >>> single_reading_bound(10.0, 0.0, 1.0, 0.01)
+    1.5
+    """
+    return trace_inverse(pinv + gx * gx * sig2inv, gx * gy * sig2inv, pinv + gy * gy * sig2inv)
+
+
+#: :func:`single_reading_bound` compiled by numba (inlined into compiled callers).
+single_reading_bound_kernel = numba.njit(cache=True, nogil=True, inline="always")(
+    _bind(single_reading_bound, trace_inverse=trace_inverse_kernel)
+)
 
 
 def belief_trace_ratios(grad: ArrayLike, cov: ArrayLike, q: float, s2: float) -> NDArray[np.float64]:

@@ -38,6 +38,15 @@ weights mean the same on any map, speed and noise level:
   scale-free as it stands (no lattice statistics, no ``tanh``), it has
   diminishing returns (a second pass over a feature teaches less than the first)
   and it knows the timing (a reading early lowers every later stage's trace).
+  To it is added the pose's squashed :meth:`GuidanceProblem.information_level`
+  (the single-reading bound, :func:`magopt.guidance.metrics.single_reading_bound`,
+  standardised over the map), the price ``goal_term="route"`` puts on each step of
+  the rest of the way: ``I_j = tanh(level(x_j)) + trace(P_j) / trace(P_0 + j Q) - 1``
+  in ``(-2, 1)``. Without it the horizon was priced blind where readings are weak:
+  on the real grid window of the README the covariance terms of a horizon's
+  candidates spread 100 times less than the route's term, so only the horizon's
+  end steered, and the longer the horizon the more the path cut across flat ground
+  on its way there.
 
 ``info_w[j] = W_obs``. The goal weights depend on ``goal_term``:
 
@@ -357,7 +366,8 @@ def path_cost(
             ratios = metrics.belief_trace_ratios(
                 gr.reshape(b, h, 2), planning_cov(problem, cov), process_variance(problem), float(problem.sigma) ** 2
             )
-            obs = (a * ratios) @ iw
+            lev = problem.squash_term(problem.information_level(stage)).reshape(b, h)
+            obs = (a * (ratios + lev)) @ iw
         else:
             gr, _ = norm.clamped_derivatives(problem.map, stage[:, :2])
             info = np.einsum("ni,nj->nij", gr, gr) / float(problem.sigma) ** 2

@@ -14,9 +14,10 @@ around masked cells). An edge of length ``L`` costs what the stages of the
 horizon cost per step, ``(L / l) (W_goal + W_obs (1 + I))`` with ``I`` the
 squashed, standardised metric at the edge's midpoint, heading along the edge
 (``l = V dt``; with ``squash=False`` ``I`` is clipped at -1, so no edge costs
-less than ``W_goal L / l``; for ``metric="belief_trace"``, whose terms belong to
-a path and a belief, ``I`` is the squashed per-pose level
-:meth:`~magopt.guidance.problem.GuidanceProblem.information_level`).
+less than ``W_goal L / l``; for ``metric="belief_trace"``, whose covariance terms
+belong to a path and a belief, ``I`` is the squashed per-pose level
+:meth:`~magopt.guidance.problem.GuidanceProblem.information_level`, the part of its
+stage term that a pose alone decides).
 Solved twice from the goal disk with scipy's Dijkstra, with that
 ``I`` (``V_I``) and with ``I = 0`` (``V_0``, the lattice's own distance), the field
 is::

@@ -30,7 +30,13 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from magopt.guidance.metrics import metric_kernel, trace_inverse_kernel, trace_ratio_kernel, trace_update_kernel
+from magopt.guidance.metrics import (
+    metric_kernel,
+    single_reading_bound_kernel,
+    trace_inverse_kernel,
+    trace_ratio_kernel,
+    trace_update_kernel,
+)
 from magopt.guidance.planners.steering import unicycle_step
 from magopt.maps._bicubic import eval_point, in_valid_cell, locate, value_point
 
@@ -87,7 +93,8 @@ def search(  # pragma: no cover - compiled
     order : int
         Lie-derivative order (1 or 2).
     center, scale : float
-        Standardisation of the metric.
+        Standardisation of the metric (``"belief_trace"``: of its per-pose level, the
+        per-pose statistics).
     gw, iw : ndarray, shape (H,)
         Weights of the goal and information terms of stage ``k + 1``
         (:meth:`GuidanceProblem.stage_weights`).
@@ -137,8 +144,11 @@ def search(  # pragma: no cover - compiled
         ``ew = W_obs`` (0: no route term).
     btrace : bool
         The ``"belief_trace"`` metric: each stage's term ``trace(P_j) / (trace(P_0) + 2 j bq) - 1``
-        (:func:`~magopt.guidance.metrics.trace_update`, readings of variance ``1 / sig2inv``), its
-        pruning bound every remaining reading at ``g2max`` in every direction.
+        (:func:`~magopt.guidance.metrics.trace_update`, readings of variance ``1 / sig2inv``) plus
+        the pose's level ``tanh((B - center) / scale)``, ``B`` the
+        :func:`~magopt.guidance.metrics.single_reading_bound` and ``center, scale`` the per-pose
+        statistics (``pose_median, pose_iqr``); its pruning bound every remaining reading at
+        ``g2max`` in every direction, for both parts.
     bt0 : ndarray, shape (3,)
         ``P_0`` as ``[pxx, pxy, pyy]``, m^2.
     bq : float
@@ -285,7 +295,13 @@ def search(  # pragma: no cover - compiled
                     bts[k + 1, t, 1] = pb
                     bts[k + 1, t, 2] = pd
                     if weights[t] > 0.0:
-                        fish_o += weights[t] * aw[t] * trace_ratio_kernel(pa, pd, btr0, bq, k + 1)
+                        gx = derv[t, 0]
+                        gy = derv[t, 1]
+                        one = single_reading_bound_kernel(gx, gy, pinv, sig2inv)
+                        zz = (one - center) / scale
+                        if squash:
+                            zz = math.tanh(zz)
+                        fish_o += weights[t] * aw[t] * (trace_ratio_kernel(pa, pd, btr0, bq, k + 1) + zz)
             for a in range(n_a):
                 if not feasible:
                     cs[k, a] = np.inf
@@ -448,6 +464,11 @@ def search(  # pragma: no cover - compiled
                             lrem += weights[t] * (ps if ps < 0.0 else alo * ps)
                 lb += w_obs * max(lloc, lrem if near else rem_info[k + 1])
             elif use_obs and btrace:
+                # the per-pose level is at least the single-reading bound's at g2max
+                levlb = ((1.0 / (pinv + g2max) + 1.0 / pinv) - center) / scale
+                if squash:
+                    levlb = math.tanh(levlb)
+                levlb = min(levlb, 0.0)
                 # P_j >= L_j (Loewner order): L from the child's P with every remaining reading's
                 # information g g^T / sigma^2 <= g2max I; each term a r >= r as r <= 0
                 lbo = 0.0
@@ -470,7 +491,7 @@ def search(  # pragma: no cover - compiled
                             det2 = ia * idd - io * io
                             la, lo_, ld = idd / det2, -io / det2, ia / det2
                             rat = min(trace_ratio_kernel(la, ld, btr0, bq, k + 1 + i), 0.0)
-                        lbo += weights[t] * iw[k + i] * rat
+                        lbo += weights[t] * iw[k + i] * (rat + levlb)
                 lb += lbo
             elif use_obs:
                 # final information <= accumulated + r readings of at most g2max each (Loewner order)

@@ -15,7 +15,15 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from magopt.guidance import numpy_cost, route
-from magopt.guidance.metrics import MIN_EIG_SMOOTH, casadi_metric, metric_id, trace_inverse, trace_ratio, trace_update
+from magopt.guidance.metrics import (
+    MIN_EIG_SMOOTH,
+    casadi_metric,
+    metric_id,
+    single_reading_bound,
+    trace_inverse,
+    trace_ratio,
+    trace_update,
+)
 from magopt.guidance.planners.nlp.local_field import LocalField
 from magopt.guidance.problem import GuidanceProblem
 
@@ -135,6 +143,8 @@ def sx_cost(
                 gr = stage_function(fields[j - 1])(S[0:2, j], Ps[j - 1])
                 P0 = trace_update(*P0, gr[0], gr[1], q, s2)
                 ratio = trace_ratio(P0[0], P0[2], cov[0] + cov[2], q, j)
+                one = single_reading_bound(gr[0], gr[1], 1.0 / nz.prior_std**2, 1.0 / s2)
+                ratio = ratio + problem.casadi_squash((one - nz.pose_median) / nz.pose_iqr)
                 cost = cost + float(iw[j - 1]) * travel[j] * ratio
         else:
             F = ca.SX.eye(2) / nz.prior_std**2
