@@ -363,10 +363,12 @@ def path_cost(
             obs = (a * problem.squash_term((vals - nz.info_center) / nz.info_scale)) @ iw
         elif problem.metric == "belief_trace":
             gr, _ = norm.clamped_derivatives(problem.map, stage[:, :2])
-            ratios = metrics.belief_trace_ratios(
-                gr.reshape(b, h, 2), planning_cov(problem, cov), process_variance(problem), float(problem.sigma) ** 2
-            )
-            lev = problem.squash_term(problem.information_level(stage)).reshape(b, h)
+            s2 = float(problem.sigma) ** 2
+            c0, q = planning_cov(problem, cov), process_variance(problem)
+            ratios = metrics.belief_trace_ratios(gr.reshape(b, h, 2), c0, q, s2)
+            # the pose's level (problem.information_level) from the same gradients
+            one = metrics.single_reading_bound(gr[:, 0], gr[:, 1], 1.0 / nz.prior_std**2, 1.0 / s2)
+            lev = problem.squash_term((one - nz.pose_median) / nz.pose_iqr).reshape(b, h)
             obs = (a * (ratios + lev)) @ iw
         else:
             gr, _ = norm.clamped_derivatives(problem.map, stage[:, :2])

@@ -207,6 +207,11 @@ def search(  # pragma: no cover - compiled
         bts[0, t, 2] = bt0[2]
     btr0 = bt0[0] + bt0[2]
     s2 = 1.0 / sig2inv
+    # belief_trace pruning: a pose's level is at least the one of a reading at g2max
+    levlb = (single_reading_bound_kernel(math.sqrt(g2max * s2), 0.0, pinv, sig2inv) - center) / scale
+    if squash:
+        levlb = math.tanh(levlb)
+    levlb = min(levlb, 0.0)
     # the "still travelling" weights: r = -inf gives a = 1 everywhere (no arrival)
     rad = radius if arrival else -np.inf
     aw = np.ones(n_t)  # a of the children's shared position, per track
@@ -464,11 +469,6 @@ def search(  # pragma: no cover - compiled
                             lrem += weights[t] * (ps if ps < 0.0 else alo * ps)
                 lb += w_obs * max(lloc, lrem if near else rem_info[k + 1])
             elif use_obs and btrace:
-                # the per-pose level is at least the single-reading bound's at g2max
-                levlb = ((1.0 / (pinv + g2max) + 1.0 / pinv) - center) / scale
-                if squash:
-                    levlb = math.tanh(levlb)
-                levlb = min(levlb, 0.0)
                 # P_j >= L_j (Loewner order): L from the child's P with every remaining reading's
                 # information g g^T / sigma^2 <= g2max I; each term a r >= r as r <= 0
                 lbo = 0.0
