@@ -38,9 +38,9 @@ BELIEF_MODES: tuple[str, ...] = ("mean", "expected")
 #: as fast at 5^4 leaves (0.8-1.1x) and faster beyond (0.1-0.8x at 5^5); with ``"fisher"`` or
 #: ``belief_mode="expected"`` its bound costs more than it saves up to 5^5 (1.1-1.4x) and pays from 5^6.
 _AUTO_FULL_LEAVES = 5**4
+_AUTO_FULL_LEAVES_HEAVY = 5**6
 #: The kernel's ``P_0`` argument when the metric is not ``"belief_trace"`` (unused there).
 _NO_P0 = np.zeros(3)
-_AUTO_FULL_LEAVES_HEAVY = 5**6
 # --- issue 13: work budget
 #: Default work budget of a plan: sequences (leaves x tracks) a search may have to evaluate in the worst case.
 #: 5^10: measured 3.3 s for an exhaustive and 0.6 s for a pruned search at H = 10 on 5 yaw rates (lab map,
